@@ -1,0 +1,104 @@
+"""Reward and next-state prediction ensembles (Alg. 2, Table 3) and relabelling by them (Alg. 3).
+
+Each member is an MLP (s, a) -> target in one batched module (nets/ensemble.py); members differ
+by initialisation and by their own mini-batches. Inputs and targets are standardised with the
+batch's statistics; `mean_std` answers in the original units.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from mtbrl.config import EnsembleConfig
+from mtbrl.data import TaskBatch
+from mtbrl.nets import EnsembleMLP
+
+
+class Normaliser(nn.Module):
+    """x -> (x - mean) / std with statistics fixed from data (std floored at 1e-6)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def fit(self, x: torch.Tensor) -> None:
+        self.mean.copy_(x.mean(0))
+        self.std.copy_(x.std(0).clamp_min(1e-6))
+
+
+class PredictionEnsemble(nn.Module):
+    """E regressors of `target` ("reward": r, "next_state": s' predicted as s + delta)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, target: str, cfg: EnsembleConfig):
+        super().__init__()
+        if target not in ("reward", "next_state"):
+            raise ValueError(f"target must be 'reward' or 'next_state', got {target!r}")
+        self.target, self.cfg = target, cfg
+        out_dim = 1 if target == "reward" else obs_dim
+        self.net = EnsembleMLP(cfg.members, obs_dim + act_dim, cfg.hidden, out_dim)
+        self.x_norm = Normaliser(obs_dim + act_dim)
+        self.y_norm = Normaliser(out_dim)
+        self.register_buffer("steps", torch.zeros((), dtype=torch.long))
+
+    def fit_normalisers(self, batch: TaskBatch) -> None:
+        self.x_norm.fit(torch.cat([batch.obs, batch.action], dim=-1))
+        self.y_norm.fit(self._raw_target(batch.obs, batch.reward, batch.next_obs))
+
+    def _raw_target(self, obs, reward, next_obs) -> torch.Tensor:
+        return reward if self.target == "reward" else next_obs - obs
+
+    def predict(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Every member's prediction in original units: (E, *batch, out_dim)."""
+        x = (torch.cat([obs, action], dim=-1) - self.x_norm.mean) / self.x_norm.std
+        shape = x.shape[:-1]
+        y = self.net(x.reshape(-1, x.shape[-1])) * self.y_norm.std + self.y_norm.mean
+        y = y.reshape(self.cfg.members, *shape, -1)
+        return y if self.target == "reward" else obs.unsqueeze(0) + y
+
+    @torch.no_grad()
+    def mean_std(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and std over members (Alg. 3 lines 3-4). With one member the std is 0."""
+        y = self.predict(obs, action)
+        std = y.std(0, unbiased=False) if self.cfg.members > 1 else torch.zeros_like(y[0])
+        return y.mean(0), std
+
+    def loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
+             next_obs: torch.Tensor) -> torch.Tensor:
+        """Mean over members of each member's MSE on its own mini-batch: inputs (E, B, .)."""
+        x = (torch.cat([obs, action], dim=-1) - self.x_norm.mean) / self.x_norm.std
+        y = (self._raw_target(obs, reward, next_obs) - self.y_norm.mean) / self.y_norm.std
+        return (self.net(x) - y).square().mean()
+
+
+class EnsembleTrainer:
+    """Alg. 2 for all members at once: Adam on the batched module, one mini-batch per member."""
+
+    def __init__(self, model: PredictionEnsemble, batch: TaskBatch):
+        self.model, self.batch = model, batch
+        self.opt = torch.optim.Adam(model.net.parameters(), lr=model.cfg.lr)
+        if int(model.steps) == 0:
+            model.fit_normalisers(batch)
+
+    @property
+    def steps(self) -> int:
+        return int(self.model.steps)
+
+    def update(self, generator: torch.Generator | None = None) -> dict[str, float]:
+        cfg = self.model.cfg
+        index = torch.randint(len(self.batch), (cfg.members, cfg.batch_size), generator=generator)
+        b = self.batch.take(index)
+        loss = self.model.loss(b.obs, b.action, b.reward, b.next_obs)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.model.steps += 1
+        return {"loss": loss.item()}
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])

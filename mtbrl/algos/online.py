@@ -1,0 +1,118 @@
+"""Online interaction: the replay buffer and the SAC loop shared by Stage 0 and transfer (Alg. 9)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtbrl.data import Transitions
+
+
+class ReplayBuffer:
+    """Every transition in collection order (the paper's batch is the buffer's first N rows)."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        self.capacity = capacity
+        self.size = 0
+        self.columns = {
+            "task_index": np.zeros(capacity, np.int32), "episode": np.zeros(capacity, np.int32),
+            "step": np.zeros(capacity, np.int32), "obs": np.zeros((capacity, obs_dim), np.float32),
+            "action": np.zeros((capacity, act_dim), np.float32),
+            "reward": np.zeros(capacity, np.float32),
+            "next_obs": np.zeros((capacity, obs_dim), np.float32),
+            "terminal": np.zeros(capacity, np.bool_), "truncated": np.zeros(capacity, np.bool_),
+        }
+
+    def add(self, **row) -> None:
+        if self.size >= self.capacity:
+            raise IndexError(f"replay buffer is full ({self.capacity} transitions)")
+        for name, value in row.items():
+            self.columns[name][self.size] = value
+        self.size += 1
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> Transitions:
+        index = torch.randint(self.size, (n,), generator=generator).numpy()
+        c = self.columns
+        return Transitions(torch.from_numpy(c["obs"][index]), torch.from_numpy(c["action"][index]),
+                           torch.from_numpy(c["reward"][index, None]),
+                           torch.from_numpy(c["next_obs"][index]),
+                           torch.from_numpy(c["terminal"][index, None].astype(np.float32)))
+
+    def arrays(self, n: int | None = None) -> dict[str, np.ndarray]:
+        """The first n rows (all by default) of every column, as the task batch schema wants."""
+        n = self.size if n is None else min(n, self.size)
+        return {name: values[:n].copy() for name, values in self.columns.items()}
+
+
+@dataclass
+class EpisodeLog:
+    """Per-episode return, length, and the mean of every numeric `info` term."""
+
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    end_steps: list[int] = field(default_factory=list)
+    info_means: list[dict[str, float]] = field(default_factory=list)
+
+
+def rollout(env: gym.Env, policy: Callable[[np.ndarray], np.ndarray], episodes: int,
+            seed: int | None = None) -> list[float]:
+    """Returns of `episodes` episodes of `policy` (no learning)."""
+    returns = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=None if seed is None else seed + e)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return returns
+
+
+def run_sac(env: gym.Env, agent, buffer: ReplayBuffer, steps: int, random_steps: int,
+            updates_per_step: int, batch_size: int, seed: int, task_index: int = 0,
+            on_episode: Callable[[EpisodeLog], None] | None = None,
+            on_step: Callable[[int], None] | None = None,
+            generator: torch.Generator | None = None) -> EpisodeLog:
+    """Interact for `steps` steps, storing every transition and updating `agent` from the buffer.
+
+    Random actions for the first `random_steps` steps, then the agent's stochastic policy with
+    `updates_per_step` gradient steps per environment step (SPEC.md Stage 0; Alg. 9 for transfer).
+    `on_step(t)` is called after each environment step t = 1..steps (evaluations, checkpoints).
+    """
+    log = EpisodeLog()
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    episode, t_ep, ep_return, sums = 0, 0, 0.0, {}
+    second = agent.cfg.separate_critic_batches
+    for t in range(steps):
+        action = env.action_space.sample() if t < random_steps else agent.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        buffer.add(task_index=task_index, episode=episode, step=t_ep, obs=obs, action=action,
+                   reward=reward, next_obs=next_obs, terminal=terminated, truncated=truncated)
+        ep_return += float(reward)
+        for key, value in info.items():
+            if isinstance(value, (int, float, np.floating)) and not isinstance(value, bool):
+                sums[key] = sums.get(key, 0.0) + float(value)
+        t_ep += 1
+        obs = next_obs
+        if t >= random_steps and buffer.size >= batch_size:
+            for _ in range(updates_per_step):
+                batch2 = buffer.sample(batch_size, generator) if second else None
+                agent.update(buffer.sample(batch_size, generator), batch2)
+        if terminated or truncated:
+            log.returns.append(ep_return)
+            log.lengths.append(t_ep)
+            log.end_steps.append(t + 1)
+            log.info_means.append({k: v / t_ep for k, v in sums.items()})
+            if on_episode is not None:
+                on_episode(log)
+            episode, t_ep, ep_return, sums = episode + 1, 0, 0.0, {}
+            obs, _ = env.reset()
+        if on_step is not None:
+            on_step(t + 1)
+    return log

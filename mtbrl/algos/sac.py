@@ -1,0 +1,176 @@
+"""Soft actor-critic with twin critics, target critics and automatic entropy tuning.
+
+Used three times: Stage 0 collects each task batch with it, batch PEARL (Alg. 6) adds a
+context encoder around it, and transfer (Alg. 9) starts it from the multi-task policy with
+`separate_critic_batches` (each critic its own mini-batch) and a `policy_target_rate`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from mtbrl.config import SACConfig
+from mtbrl.data import Transitions
+from mtbrl.nets import MLP, EnsembleMLP, soft_update
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+class TanhGaussianPolicy(nn.Module):
+    """pi(a|s): a = max_action * tanh(u), u ~ N(mu(s), sigma(s)); log-prob with the tanh correction."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], max_action: float):
+        super().__init__()
+        self.net = MLP(obs_dim, hidden, 2 * act_dim)
+        self.max_action = max_action
+
+    def gaussian(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and std of the pre-tanh Gaussian."""
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False):
+        """(action, log_prob): a reparameterised sample and its log-density (sum over dims)."""
+        mean, std = self.gaussian(obs)
+        u = mean if deterministic else mean + std * torch.randn_like(mean)
+        log_prob = (-0.5 * ((u - mean) / std).square() - std.log() - 0.5 * math.log(2 * math.pi))
+        # log |d a / d u| = log max_action + log(1 - tanh(u)^2), computed stably
+        log_det = math.log(self.max_action) + 2 * (math.log(2) - u - F.softplus(-2 * u))
+        return self.max_action * torch.tanh(u), (log_prob - log_det).sum(-1, keepdim=True)
+
+    def log_prob(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log pi(action | obs) for given actions (used by imitation, Alg. 8)."""
+        mean, std = self.gaussian(obs)
+        y = (action / self.max_action).clamp(-1 + 1e-6, 1 - 1e-6)
+        u = torch.atanh(y)
+        log_prob = (-0.5 * ((u - mean) / std).square() - std.log() - 0.5 * math.log(2 * math.pi))
+        log_det = math.log(self.max_action) + torch.log1p(-y.square())
+        return (log_prob - log_det).sum(-1, keepdim=True)
+
+
+class SAC:
+    """SAC agent: `act`, `update(batch) -> metrics`, `state_dict`, `load_state_dict`.
+
+    Critics read (s, a, extra) where `critic_extra` is an optional fixed vector appended to
+    every critic input (the task identity z of Alg. 9, so Q_D can initialise both critics).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, max_action: float, cfg: SACConfig,
+                 critic_extra: torch.Tensor | None = None, device: str | torch.device = "cpu"):
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.act_dim = act_dim
+        extra_dim = 0 if critic_extra is None else critic_extra.numel()
+        self.critic_extra = None if critic_extra is None else critic_extra.reshape(1, -1).to(self.device)
+        self.policy = TanhGaussianPolicy(obs_dim, act_dim, cfg.policy_hidden, max_action).to(self.device)
+        # Twin critics as one 2-member batched module: one bmm per layer for both (nets/ensemble.py).
+        self.critic = EnsembleMLP(2, obs_dim + act_dim + extra_dim, cfg.q_hidden, 1).to(self.device)
+        if cfg.separate_critic_batches:  # Alg. 9 line 1: both critics start identical
+            self.critic = EnsembleMLP.stack([self.critic.member(0)] * 2).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.policy_target = copy.deepcopy(self.policy) if cfg.policy_target_rate else None
+        self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device, requires_grad=True)
+        self.target_entropy = -float(act_dim)
+        self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.steps = 0
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.exp().detach()
+
+    def _input(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        parts = [obs, action]
+        if self.critic_extra is not None:
+            parts.append(self.critic_extra.expand(*obs.shape[:-1], -1))
+        return torch.cat(parts, dim=-1)
+
+    def load_critics(self, q: nn.Module) -> None:
+        """Initialise both critics (and targets) from one (s, a, extra) -> 1 MLP, e.g. Q_D (Alg. 9)."""
+        self.critic.load_state_dict(EnsembleMLP.stack([q, q]).state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(1, -1)
+        action, _ = self.policy(obs_t, deterministic)
+        return action[0].cpu().numpy()
+
+    def td_target(self, batch: Transitions) -> torch.Tensor:
+        """y = scale * r + gamma (1 - d) (min_j Q'_j(s', a') - alpha log pi(a'|s')), a' ~ pi(s')."""
+        with torch.no_grad():
+            next_action, next_logp = self.policy(batch.next_obs)
+            q_next = self.critic_target(self._input(batch.next_obs, next_action)).min(0).values
+            soft = q_next - self.alpha * next_logp
+            return self.cfg.reward_scale * batch.reward + self.cfg.gamma * (1 - batch.terminal) * soft
+
+    def critic_loss(self, batch: Transitions, batch2: Transitions | None = None) -> torch.Tensor:
+        """Sum of both critics' mean squared TD errors; with `batch2` critic 2 learns on it (Alg. 9)."""
+        if batch2 is None:
+            q = self.critic(self._input(batch.obs, batch.action))
+            target = self.td_target(batch).unsqueeze(0)
+        else:
+            q = self.critic(torch.stack([self._input(batch.obs, batch.action),
+                                         self._input(batch2.obs, batch2.action)]))
+            target = torch.stack([self.td_target(batch), self.td_target(batch2)])
+        return (q - target).square().mean(dim=(1, 2)).sum()
+
+    def policy_loss(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """E[alpha log pi(a|s) - min_j Q_j(s, a)], and the log-probs for the temperature loss."""
+        action, logp = self.policy(obs)
+        q = self.critic(self._input(obs, action)).min(0).values
+        return (self.alpha * logp - q).mean(), logp
+
+    def step_critics(self, loss: torch.Tensor) -> None:
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+
+    def step_policy(self, obs: torch.Tensor) -> dict[str, float]:
+        """One policy and temperature step, then the target updates (critics, optional policy)."""
+        loss, logp = self.policy_loss(obs)
+        self.policy_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.policy_opt.step()
+        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+        self.alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        soft_update(self.critic_target, self.critic, self.cfg.tau)
+        if self.policy_target is not None:  # the acting policy becomes its smoothed target
+            soft_update(self.policy_target, self.policy, self.cfg.policy_target_rate)
+            self.policy.load_state_dict(self.policy_target.state_dict())
+        self.steps += 1
+        return {"policy_loss": loss.item(), "alpha": self.alpha.item(), "entropy": -logp.mean().item()}
+
+    def update(self, batch: Transitions, batch2: Transitions | None = None) -> dict[str, float]:
+        """One gradient step on every network. Alg. 9 passes a second batch for critic 2."""
+        loss = self.critic_loss(batch, batch2)
+        self.step_critics(loss)
+        metrics = self.step_policy((batch if batch2 is None else batch2).obs)
+        return {"critic_loss": loss.item(), **metrics}
+
+    def state_dict(self) -> dict:
+        modules = {"policy": self.policy, "critic": self.critic, "critic_target": self.critic_target,
+                   "policy_opt": self.policy_opt, "critic_opt": self.critic_opt,
+                   "alpha_opt": self.alpha_opt}
+        if self.policy_target is not None:
+            modules["policy_target"] = self.policy_target
+        state = {name: m.state_dict() for name, m in modules.items()}
+        return {**state, "log_alpha": self.log_alpha.detach().clone(), "steps": self.steps}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("policy", "critic", "critic_target", "policy_opt", "critic_opt", "alpha_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        if self.policy_target is not None:
+            self.policy_target.load_state_dict(state["policy_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.steps = int(state["steps"])

@@ -1,0 +1,364 @@
+"""Typed configs for every stage, the three presets, YAML in and YAML out.
+
+Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and per-distribution
+`distributions:` overrides); this module only knows the shapes. Unknown keys and wrong types are a
+`ConfigError` naming the file and the dotted key, raised before anything runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+import yaml
+
+from mtbrl.errors import ConfigError
+
+PRESETS = ("tiny", "quickstart", "paper")
+DISTILL_METHODS = ("full", "no_relabelling", "no_triplet", "neither")
+METHODS = (*DISTILL_METHODS, "contextual_bcq", "pearl", "single_task_bcq")
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft actor-critic (Haarnoja et al. 2018) with automatic entropy tuning."""
+
+    policy_hidden: tuple[int, ...] = (256, 256)
+    q_hidden: tuple[int, ...] = (256, 256)
+    lr: float = 3e-4
+    tau: float = 5e-3
+    gamma: float = 0.99
+    batch_size: int = 256
+    init_alpha: float = 1.0
+    reward_scale: float = 1.0
+    # Alg. 9 / appendix J.2: both critics identically initialised, trained on different batches,
+    # and a target policy that the acting policy is replaced by after each update.
+    separate_critic_batches: bool = False
+    policy_target_rate: float | None = None
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Stage 0: one SAC run per task; the batch is the first `interactions` transitions."""
+
+    interactions: int = 60_000
+    sac_steps: int = 60_000
+    random_steps: int = 10_000
+    updates_per_step: int = 1
+    horizon: int | None = None  # None: the distribution's horizon (only `tiny` shortens it)
+    sac: SACConfig = field(default_factory=SACConfig)
+
+
+@dataclass(frozen=True)
+class BCQConfig:
+    """BCQ (Fujimoto et al. 2019), reference sizes; lr lowered to 3e-4 as in the paper (C.1)."""
+
+    actor_hidden: tuple[int, ...] = (400, 300)
+    critic_hidden: tuple[int, ...] = (400, 300)
+    vae_hidden: tuple[int, ...] = (750, 750)
+    lr: float = 3e-4
+    batch_size: int = 100
+    gamma: float = 0.99
+    tau: float = 0.005
+    phi: float = 0.05
+    lmbda: float = 0.75
+    n_candidates: int = 10
+    steps: int = 50_000
+    # Uses the environment during "batch" training, as the official code did: off by default.
+    select_best_by_online_return: bool = False
+    eval_every: int = 5_000
+    eval_episodes: int = 1
+
+
+@dataclass(frozen=True)
+class EnsembleConfig:
+    """An ensemble of regressors (s, a) -> target (Alg. 2, Table 3)."""
+
+    members: int = 20
+    hidden: tuple[int, ...] = (128,)
+    lr: float = 3e-4
+    batch_size: int = 128
+    steps: int = 4_000
+
+
+@dataclass(frozen=True)
+class TeachersConfig:
+    """Stage 1 per task: the BCQ teacher, the reward ensemble, the next-state ensemble."""
+
+    bcq: BCQConfig = field(default_factory=BCQConfig)
+    reward_ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
+    next_state_ensemble: EnsembleConfig = field(
+        default_factory=lambda: EnsembleConfig(hidden=(256,) * 6, steps=20_000))
+    checkpoint_every: int = 5_000
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    """Stage 2, Alg. 4: distillation with relabelling and the triplet loss (Table 2, C.4)."""
+
+    latent_dim: int = 20
+    encoder_hidden: tuple[int, ...] = (200, 200, 200)
+    q_hidden: tuple[int, ...] = (1024,) * 9
+    g_hidden: tuple[int, ...] = (1024,) * 7
+    xi_hidden: tuple[int, ...] = (1024,) * 8
+    lr: float = 3e-4
+    batch_size: int = 128
+    context_size: int = 64
+    beta: float = 0.1
+    margin: float = 2.0
+    reward_threshold: float = 0.05
+    next_state_threshold: float | None = None
+    triplet_anchor: Literal["accepted", "sampled"] = "accepted"  # code / Eq. 13's x_{j->i}
+    kl_reduction: Literal["sum", "mean"] = "sum"  # code sums over tasks; Eq. 14 + line 22 average
+    n_candidates: int = 10
+    nr_contexts: int = 10  # "no_relabelling": candidate contexts per task (Table 5)
+    full_context_size: int = 128  # "no_relabelling" and "neither" (Tables 5, 7)
+    precision: Literal["fp32", "bf16"] = "fp32"
+
+
+@dataclass(frozen=True)
+class ContextualBCQConfig:
+    """Alg. 7: BCQ with the task encoder in every network; sized as Q_D, G_D, xi_D (C.2)."""
+
+    critic_hidden: tuple[int, ...] = (1024,) * 9
+    vae_hidden: tuple[int, ...] = (1024,) * 7
+    actor_hidden: tuple[int, ...] = (1024,) * 8
+    context_size: int = 128
+    vae_trains_encoder: bool = False  # Alg. 7 line 14: TD loss only; the code also let the VAE in
+
+
+@dataclass(frozen=True)
+class PEARLConfig:
+    """Alg. 6: PEARL's SAC with the context encoder, in the batch setting."""
+
+    latent_dim: int = 5
+    hidden: tuple[int, ...] = (300, 300, 300)
+    reward_scale: float = 5.0
+    context_size: int = 128
+    kl_weight: float = 0.1
+    batch_size: int = 256
+
+
+@dataclass(frozen=True)
+class Stage2Config:
+    """The schedule shared by every stage-2 method (1000 epochs x 100 steps in the paper)."""
+
+    epochs: int = 1000
+    steps_per_epoch: int = 100
+    eval_every: int = 1
+    num_workers: int = 1
+    use_gpu: bool = False
+    cpus_per_worker: int = 1
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Alg. 5: episodes per test task, context accumulating; mean of episodes report_from..end."""
+
+    episodes: int = 5
+    report_from: int = 3
+    horizon: int | None = None
+    split: Literal["train", "test", "ood"] = "test"
+    max_tasks: int | None = None
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """Alg. 8-9 and appendix J: SAC on an unseen task initialised by the multi-task policy."""
+
+    imitation_transitions: int = 10_000
+    imitation_steps: int = 10_000
+    env_steps: int = 200_000
+    random_steps: int = 0
+    eval_every: int = 5_000
+    eval_episodes: int = 1
+    max_tasks: int | None = None
+    methods: tuple[str, ...] = ("mbml_init", "sac_scratch", "sac_variant")
+    sac: SACConfig = field(default_factory=lambda: SACConfig(
+        q_hidden=(1024,) * 9, separate_critic_batches=True, policy_target_rate=0.1))
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything one run needs: a distribution, a preset's numbers, a method and seeds."""
+
+    distribution: str = "HalfCheetahVel"
+    preset: str = "paper"
+    method: str = "full"
+    seed: int = 0
+    data_seed: int = 0
+    n_train_tasks: int | None = None  # None: every training task of the paper's set
+    collect: CollectConfig = field(default_factory=CollectConfig)
+    teachers: TeachersConfig = field(default_factory=TeachersConfig)
+    distill: DistillConfig = field(default_factory=DistillConfig)
+    contextual_bcq: ContextualBCQConfig = field(default_factory=ContextualBCQConfig)
+    pearl: PEARLConfig = field(default_factory=PEARLConfig)
+    stage2: Stage2Config = field(default_factory=Stage2Config)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    transfer: TransferConfig = field(default_factory=TransferConfig)
+
+    def replace(self, overrides: dict[str, Any], where: str = "overrides") -> "ExperimentConfig":
+        """A copy with dotted keys replaced, e.g. {"distill.margin": 4.0}; validated."""
+        data = to_dict(self)
+        for key, value in overrides.items():
+            _set_dotted(data, key, value, where)
+        return validate(from_dict(ExperimentConfig, data, where))
+
+    def section_hash(self, *sections: str) -> str:
+        """A short content hash of the named sections (the artifact cache key material)."""
+        payload = {name: to_dict(getattr(self, name)) if is_dataclass(getattr(self, name))
+                   else getattr(self, name) for name in sections}
+        return stable_hash(payload)
+
+
+def stable_hash(payload: Any) -> str:
+    text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def to_dict(obj: Any) -> Any:
+    """A dataclass tree as plain YAML/JSON-ready values (tuples become lists)."""
+    if is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, (tuple, list)):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def from_dict(cls: type, data: Any, where: str, path: str = "") -> Any:
+    """Build dataclass `cls` from a mapping, naming `where` and the dotted key on any mismatch."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: {path or 'the top level'} must be a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in fields(cls)}
+    for key in data:
+        if key not in known:
+            dotted = f"{path}.{key}" if path else str(key)
+            raise ConfigError(f"{where}: unknown key '{dotted}'; expected one of: "
+                              f"{', '.join(sorted(known))}")
+    kwargs = {}
+    for f in fields(cls):
+        if f.name in data:
+            dotted = f"{path}.{f.name}" if path else f.name
+            kwargs[f.name] = _coerce(hints[f.name], data[f.name], where, dotted)
+    return cls(**kwargs)
+
+
+def _coerce(tp: Any, value: Any, where: str, path: str) -> Any:
+    origin, args = get_origin(tp), get_args(tp)
+    if is_dataclass(tp):
+        return from_dict(tp, value, where, path)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], value, where, path)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{where}: {path} must be one of {list(args)}, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: {path} must be a list, got {value!r}")
+        return tuple(_coerce(args[0], v, where, f"{path}[{i}]") for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: {path} must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{where}: {path} must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: {path} must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: {path} must be a string, got {value!r}")
+        return value
+    raise ConfigError(f"{where}: {path} has unsupported type {tp}")  # pragma: no cover
+
+
+def _set_dotted(data: dict, key: str, value: Any, where: str) -> None:
+    node = data
+    parts = key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        if not isinstance(node.get(part), dict):
+            raise ConfigError(f"{where}: unknown key '{'.'.join(parts[:i + 1])}'")
+        node = node[part]
+    if parts[-1] not in node:
+        raise ConfigError(f"{where}: unknown key '{key}'")
+    node[parts[-1]] = value
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(
+            out.get(key), dict) else value
+    return out
+
+
+def preset_path(preset: str) -> Path:
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset '{preset}'; expected one of: {', '.join(PRESETS)}")
+    return Path(str(resources.files("mtbrl") / "presets" / f"{preset}.yaml"))
+
+
+def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
+    """The preset's defaults merged with its per-distribution overrides, then `top` keys."""
+    from mtbrl.envs import get_distribution
+
+    get_distribution(distribution)  # unknown names fail here, with the list of known ones
+    path = preset_path(preset)
+    raw = yaml.safe_load(path.read_text()) or {}
+    unknown = set(raw) - {"defaults", "distributions"}
+    if unknown:
+        raise ConfigError(f"{path.name}: unknown key '{sorted(unknown)[0]}'; "
+                          "expected one of: defaults, distributions")
+    data = _merge(raw.get("defaults", {}), (raw.get("distributions") or {}).get(distribution, {}))
+    data = _merge(data, {"distribution": distribution, "preset": preset, **top})
+    return validate(from_dict(ExperimentConfig, data, path.name), path.name)
+
+
+def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
+    """Cross-field checks that the types alone cannot express."""
+    from mtbrl.envs import get_distribution
+
+    spec = get_distribution(cfg.distribution)
+    if cfg.method not in METHODS:
+        raise ConfigError(f"{where}: method must be one of {list(METHODS)}, got '{cfg.method}'")
+    if cfg.distill.next_state_threshold is not None and spec.differs_in != "dynamics":
+        raise ConfigError(
+            f"{where}: distill.next_state_threshold is set but {cfg.distribution}'s tasks differ "
+            "only in reward (a next-state ensemble exists only where dynamics differ)")
+    if cfg.collect.interactions > cfg.collect.sac_steps:
+        raise ConfigError(f"{where}: collect.interactions ({cfg.collect.interactions}) exceeds "
+                          f"collect.sac_steps ({cfg.collect.sac_steps})")
+    if not 1 <= cfg.evaluation.report_from <= cfg.evaluation.episodes:
+        raise ConfigError(f"{where}: evaluation.report_from must be in 1..evaluation.episodes")
+    return cfg
+
+
+def dump_yaml(cfg: ExperimentConfig) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)
+
+
+def load_yaml(path: str | Path) -> ExperimentConfig:
+    """Read a full experiment config written by `dump_yaml` (or by hand)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    return validate(from_dict(ExperimentConfig, data, str(path)), str(path))
+

@@ -1,0 +1,11 @@
+"""Networks: MLPs, batched ensembles, the BCQ VAE and the task inference module."""
+
+from mtbrl.nets.context import (ContextEncoder, Gaussian, kl_divergence, kl_standard_normal,
+                                product_of_gaussians, standard_normal)
+from mtbrl.nets.ensemble import EnsembleLinear, EnsembleMLP
+from mtbrl.nets.mlp import MLP, soft_update
+from mtbrl.nets.vae import ConditionalVAE
+
+__all__ = ["MLP", "soft_update", "EnsembleLinear", "EnsembleMLP", "ConditionalVAE",
+           "ContextEncoder", "Gaussian", "kl_divergence", "kl_standard_normal",
+           "product_of_gaussians", "standard_normal"]

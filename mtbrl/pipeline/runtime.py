@@ -1,0 +1,69 @@
+"""Ray start-up and per-task resources: the only place that decides how Ray is reached."""
+
+from __future__ import annotations
+
+import os
+import random
+
+import numpy as np
+import torch
+
+DEFAULT_OBJECT_STORE = 256 * 1024 * 1024
+
+
+def ensure_ray(address: str | None = None, num_cpus: int | None = None) -> None:
+    """Connect to `address` (or $RAY_ADDRESS), else start a local cluster sized to the machine."""
+    import ray
+
+    if ray.is_initialized():
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    address = address or os.environ.get("RAY_ADDRESS")
+    # Workers must import the package the driver uses, also from a source checkout.
+    src = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(
+        p for p in (src, os.environ.get("PYTHONPATH", "")) if p)}}
+    if address:
+        ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
+    else:
+        ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+                 object_store_memory=DEFAULT_OBJECT_STORE, runtime_env=runtime_env,
+                 log_to_driver=False)
+
+
+def assigned_cpus(default: int = 1) -> int:
+    """The CPUs Ray assigned to the current task or actor (default outside Ray)."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            cpus = ray.get_runtime_context().get_assigned_resources().get("CPU")
+            if cpus:
+                return max(1, int(round(cpus)))
+    except Exception:  # noqa: BLE001 - outside a Ray worker there is nothing to read
+        pass
+    return default
+
+
+def set_torch_threads(default: int = 1) -> int:
+    """torch threads = the CPUs Ray assigned (never through OMP_NUM_THREADS)."""
+    n = assigned_cpus(default)
+    torch.set_num_threads(n)
+    return n
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict:
+    return {"python": random.getstate(), "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state()}
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])

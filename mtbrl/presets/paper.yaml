@@ -1,0 +1,119 @@
+# The paper's numbers (../shared/SPEC.md), meant for a GPU box or a cluster.
+# tests/test_presets.py checks every number here against SPEC.md.
+defaults:
+  collect:
+    random_steps: 10000
+    updates_per_step: 1
+    horizon: null
+    sac:
+      policy_hidden: [256, 256]
+      q_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024]
+      lr: 3.0e-4
+      tau: 5.0e-3
+      gamma: 0.99
+      batch_size: 256
+      init_alpha: 1.0
+      reward_scale: 1.0
+  teachers:
+    checkpoint_every: 5000
+    bcq:
+      actor_hidden: [400, 300]
+      critic_hidden: [400, 300]
+      vae_hidden: [750, 750]
+      lr: 3.0e-4
+      batch_size: 100
+      gamma: 0.99
+      tau: 0.005
+      phi: 0.05
+      lmbda: 0.75
+      n_candidates: 10
+      select_best_by_online_return: false
+    reward_ensemble: {members: 20, hidden: [128], lr: 3.0e-4, batch_size: 128, steps: 4000}
+    next_state_ensemble:
+      members: 20
+      hidden: [256, 256, 256, 256, 256, 256]
+      lr: 3.0e-4
+      batch_size: 128
+      steps: 20000
+  distill:
+    latent_dim: 20
+    encoder_hidden: [200, 200, 200]
+    q_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    g_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    xi_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    lr: 3.0e-4
+    batch_size: 128
+    context_size: 64
+    beta: 0.1
+    margin: 2.0
+    triplet_anchor: accepted
+    kl_reduction: sum
+    n_candidates: 10
+    nr_contexts: 10
+    full_context_size: 128
+    precision: fp32
+  contextual_bcq:
+    critic_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    vae_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    actor_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
+    context_size: 128
+    vae_trains_encoder: false
+  pearl:
+    latent_dim: 5
+    hidden: [300, 300, 300]
+    reward_scale: 5.0
+    context_size: 128
+    kl_weight: 0.1
+    batch_size: 256
+  stage2:
+    epochs: 1000
+    steps_per_epoch: 100
+    eval_every: 1
+    num_workers: 1
+  evaluation:
+    episodes: 5
+    report_from: 3
+    split: test
+  transfer:
+    imitation_transitions: 10000
+    imitation_steps: 10000
+    env_steps: 200000
+    eval_every: 5000
+    sac:
+      policy_hidden: [256, 256]
+      q_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
+      lr: 3.0e-4
+      tau: 0.005
+      gamma: 0.99
+      batch_size: 256
+      separate_critic_batches: true
+      policy_target_rate: 0.1
+distributions:
+  HalfCheetahVel:
+    collect: {interactions: 60000, sac_steps: 60000}
+    teachers: {bcq: {steps: 50000}}
+    distill: {reward_threshold: 0.05}
+  AntDir:
+    collect: {interactions: 200000, sac_steps: 600000}
+    teachers: {bcq: {steps: 125000}}
+    distill: {reward_threshold: 0.1}
+  AntGoal:
+    collect: {interactions: 300000, sac_steps: 600000}
+    teachers: {bcq: {steps: 100000}}
+    distill: {reward_threshold: 0.1}
+  WalkerParam:
+    collect: {interactions: 300000, sac_steps: 400000}
+    teachers: {bcq: {steps: 100000}}
+    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
+  HumanoidDir-M:
+    collect: {interactions: 600000, sac_steps: 600000}
+    teachers: {bcq: {steps: 250000}}
+    distill: {reward_threshold: 0.2}
+  HumanoidDir:
+    collect: {interactions: 600000, sac_steps: 600000}
+    teachers: {bcq: {steps: 250000}}
+    distill: {reward_threshold: 0.2}
+  UmazeGoal-M:
+    collect: {interactions: 30000, sac_steps: 60000}
+    teachers: {bcq: {steps: 50000}}
+    distill: {reward_threshold: 0.02}

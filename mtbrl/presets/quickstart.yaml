@@ -1,0 +1,52 @@
+# HalfCheetahVel end to end in under 30 minutes on 2 CPU cores, still showing learning.
+# Sizes were measured on this 2-core machine: see docs/benchmarks.md.
+defaults:
+  collect:
+    interactions: 20000
+    sac_steps: 20000
+    random_steps: 2000
+    sac: {policy_hidden: [64, 64], q_hidden: [64, 64], batch_size: 128, lr: 1.0e-3}
+  teachers:
+    checkpoint_every: 2000
+    bcq:
+      actor_hidden: [64, 64]
+      critic_hidden: [64, 64]
+      vae_hidden: [128, 128]
+      steps: 6000
+      eval_every: 2000
+    reward_ensemble: {members: 20, hidden: [128], steps: 2000}
+    next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}
+  distill:
+    latent_dim: 8
+    encoder_hidden: [64, 64, 64]
+    q_hidden: [128, 128, 128]
+    g_hidden: [128, 128, 128]
+    xi_hidden: [128, 128, 128]
+    reward_threshold: 0.05
+  contextual_bcq:
+    critic_hidden: [128, 128, 128]
+    vae_hidden: [128, 128, 128]
+    actor_hidden: [128, 128, 128]
+  pearl: {latent_dim: 5, hidden: [128, 128, 128]}
+  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 5}
+  evaluation: {episodes: 5, report_from: 3}
+  transfer:
+    imitation_transitions: 5000
+    imitation_steps: 2000
+    env_steps: 10000
+    eval_every: 2000
+    max_tasks: 2
+    sac:
+      policy_hidden: [64, 64]
+      q_hidden: [128, 128, 128]
+      batch_size: 128
+      separate_critic_batches: true
+      policy_target_rate: 0.1
+distributions:
+  WalkerParam:
+    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
+  AntDir: {distill: {reward_threshold: 0.1}}
+  AntGoal: {distill: {reward_threshold: 0.1}}
+  HumanoidDir-M: {distill: {reward_threshold: 0.2}}
+  HumanoidDir: {distill: {reward_threshold: 0.2}}
+  UmazeGoal-M: {distill: {reward_threshold: 0.02}}

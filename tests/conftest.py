@@ -1,0 +1,41 @@
+"""Test-session fixtures: one local Ray cluster and one tiny stage 0-1 workspace for all tests."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+os.environ.setdefault("RAY_TRAIN_HEALTH_CHECK_INTERVAL_S", "0.2")
+os.environ.setdefault("RAY_TRAIN_ENABLE_PREEMPTION_WATCHER", "0")
+os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def ray_session():
+    """A 2-CPU local Ray cluster started once per test session."""
+    import ray
+
+    from mtbrl.pipeline.runtime import ensure_ray
+
+    ensure_ray(num_cpus=2)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def tiny_cfg():
+    from mtbrl.config import load_preset
+
+    return load_preset("tiny", "HalfCheetahVel")
+
+
+@pytest.fixture(scope="session")
+def tiny_data(ray_session, tiny_cfg, tmp_path_factory):
+    """Stage 0 on the tiny preset: 2 HalfCheetahVel tasks collected through Ray."""
+    from mtbrl.pipeline.collect import run_collection
+
+    out = tmp_path_factory.mktemp("tiny_data")
+    summaries = run_collection(tiny_cfg, out, show=False)
+    return out, summaries

@@ -59,6 +59,40 @@ def cmd_collect(args) -> None:
     run_collection(cfg, out, address=args.address)
 
 
+def cmd_teachers(args) -> None:
+    from mtbrl.pipeline.stages import ensure_stages
+
+    ensure_stages(_stage_config(args), _root(args), evaluate=args.evaluate, address=args.address)
+
+
+def run_dir_for(root: Path, cfg) -> Path:
+    """One folder per (distribution, method, seed, config): rerunning the command resumes it."""
+    digest = cfg.section_hash("distribution", "method", "seed", "data_seed", "collect", "teachers",
+                              "distill", "contextual_bcq", "pearl", "stage2", "evaluation")
+    return root / "runs" / cfg.distribution / f"{cfg.method}-seed{cfg.seed}-{digest}"
+
+
+def cmd_distill(args) -> None:
+    from mtbrl.pipeline.stages import ensure_stages
+    from mtbrl.pipeline.train_job import run_stage2
+
+    cfg = _stage_config(args)
+    if args.workers is not None:
+        cfg = cfg.replace({"stage2.num_workers": args.workers})
+    root = _root(args)
+    stages = ensure_stages(cfg, root, address=args.address)
+    run_dir = run_dir_for(root, cfg)
+    rows = run_stage2(cfg, root, run_dir, stages, in_process=args.in_process)
+    evaluated = [r for r in rows if r["task_index"] >= 0]
+    last = max((r["epoch"] for r in evaluated), default=None)
+    final = [r for r in evaluated if r["epoch"] == last]
+    if final:
+        first = sum(r["first_episode_return"] for r in final) / len(final)
+        print(f"{cfg.method} on {cfg.distribution}: mean test return {final[0]['mean_return']:.1f} "
+              f"over {len(final)} test tasks (episode 1: {first:.1f}); results in "
+              f"{run_dir / 'metrics.parquet'}")
+
+
 def _add_stage_args(p: argparse.ArgumentParser, method: bool = False) -> None:
     p.add_argument("--distribution", "-d", default="HalfCheetahVel")
     p.add_argument("--preset", "-p", default="quickstart", choices=["tiny", "quickstart", "paper"])
@@ -82,6 +116,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_stage_args(p)
     p.add_argument("--out", help="output folder (default: content-addressed under the workspace)")
     p.set_defaults(func=cmd_collect)
+    p = sub.add_parser("teachers", help="stage 1: BCQ teachers and ensembles per task (Ray)")
+    _add_stage_args(p)
+    p.add_argument("--evaluate", action="store_true",
+                   help="roll out each teacher on its own task and report its return")
+    p.set_defaults(func=cmd_teachers)
+    p = sub.add_parser("distill", help="stage 2: the multi-task policy (or a baseline) as a Ray Train job")
+    _add_stage_args(p, method=True)
+    p.add_argument("--workers", type=int, help="Train workers (default: the preset's stage2.num_workers)")
+    p.add_argument("--in-process", action="store_true", help="one worker, without a Ray Train job")
+    p.set_defaults(func=cmd_distill)
     return parser
 
 

@@ -32,10 +32,24 @@ def tiny_cfg():
 
 
 @pytest.fixture(scope="session")
-def tiny_data(ray_session, tiny_cfg, tmp_path_factory):
-    """Stage 0 on the tiny preset: 2 HalfCheetahVel tasks collected through Ray."""
-    from mtbrl.pipeline.collect import run_collection
+def tiny_root(tmp_path_factory):
+    """The workspace shared by every test that needs stages 0-1 of the tiny preset."""
+    return tmp_path_factory.mktemp("workspace")
 
-    out = tmp_path_factory.mktemp("tiny_data")
+
+@pytest.fixture(scope="session")
+def tiny_data(ray_session, tiny_cfg, tiny_root):
+    """Stage 0 on the tiny preset: 2 HalfCheetahVel tasks collected through Ray."""
+    from mtbrl.pipeline.collect import collection_dir, run_collection
+
+    out = collection_dir(tiny_root, tiny_cfg)
     summaries = run_collection(tiny_cfg, out, show=False)
     return out, summaries
+
+
+@pytest.fixture(scope="session")
+def tiny_teachers(tiny_data, tiny_cfg, tiny_root):
+    """Stage 1 on the tiny preset, trained once through Ray for the whole session."""
+    from mtbrl.pipeline.teachers import run_teachers
+
+    return run_teachers(tiny_cfg, tiny_data[0], tiny_root, show=False)

@@ -102,3 +102,64 @@ class EnsembleTrainer:
     def load_state_dict(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
+
+
+class Relabeller(nn.Module):
+    """Alg. 3 for many tasks at once: K_i ensembles relabel every context transition of K_j tasks.
+
+    Holds the K_i reward ensembles (and next-state ensembles where dynamics differ) stacked in
+    one batched module of K_i * E members, so relabelling a whole step is one bmm per layer.
+    """
+
+    def __init__(self, rewards: list[PredictionEnsemble],
+                 next_states: list[PredictionEnsemble] | None = None):
+        super().__init__()
+        self.k = len(rewards)
+        self.members = rewards[0].cfg.members
+        self.reward = _Stacked(rewards)
+        self.next_state = _Stacked(next_states) if next_states else None
+
+    @torch.no_grad()
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor,
+                reward_threshold: float, next_state_threshold: float | None = None):
+        """obs (M, d) -> relabelled reward (K_i, M, 1), next state (K_i, M, d), accepted (K_i, M).
+
+        Accepted where the reward ensemble's std < reward_threshold (Alg. 3 line 3) and, with
+        a next-state ensemble, the mean over dimensions of its std < next_state_threshold.
+        A one-member ensemble has no std and accepts everything (appendix I.2).
+        """
+        mean, std = self.reward(obs, action)
+        accepted = std[..., 0] < reward_threshold
+        new_next = next_obs.expand(self.k, *next_obs.shape)
+        if self.next_state is not None:
+            ns_mean, ns_std = self.next_state(obs, action)
+            new_next = ns_mean
+            if next_state_threshold is not None:
+                accepted &= ns_std.mean(-1) < next_state_threshold
+        return mean, new_next, accepted
+
+
+class _Stacked(nn.Module):
+    """K ensembles of E members with their own normalisers, evaluated as K*E members."""
+
+    def __init__(self, ensembles: list[PredictionEnsemble]):
+        super().__init__()
+        from mtbrl.nets import concat_ensembles
+
+        self.k, self.e = len(ensembles), ensembles[0].cfg.members
+        self.target = ensembles[0].target
+        self.net = concat_ensembles([m.net for m in ensembles]).requires_grad_(False)
+        for name in ("x_norm", "y_norm"):
+            for stat in ("mean", "std"):
+                self.register_buffer(f"{name}_{stat}", torch.stack(
+                    [getattr(getattr(m, name), stat) for m in ensembles])[:, None, None])
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor):
+        x = torch.cat([obs, action], dim=-1)  # (M, in)
+        x = (x.unsqueeze(0) - self.x_norm_mean[:, 0]) / self.x_norm_std[:, 0]  # (K, M, in)
+        y = self.net(x.repeat_interleave(self.e, dim=0))  # (K*E, M, out)
+        y = y.reshape(self.k, self.e, *y.shape[1:]) * self.y_norm_std + self.y_norm_mean
+        if self.target == "next_state":
+            y = obs + y
+        std = y.std(1, unbiased=False) if self.e > 1 else torch.zeros_like(y[:, 0])
+        return y.mean(1), std

@@ -34,11 +34,11 @@ class TaskBatch:
 
     def __init__(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
                  next_obs: np.ndarray, terminal: np.ndarray, metadata: dict | None = None):
-        self.obs = torch.as_tensor(np.asarray(obs, np.float32))
-        self.action = torch.as_tensor(np.asarray(action, np.float32))
-        self.reward = torch.as_tensor(np.asarray(reward, np.float32)).reshape(-1, 1)
-        self.next_obs = torch.as_tensor(np.asarray(next_obs, np.float32))
-        self.terminal = torch.as_tensor(np.asarray(terminal, np.float32)).reshape(-1, 1)
+        self.obs = torch.from_numpy(np.array(obs, np.float32))
+        self.action = torch.from_numpy(np.array(action, np.float32))
+        self.reward = torch.from_numpy(np.array(reward, np.float32)).reshape(-1, 1)
+        self.next_obs = torch.from_numpy(np.array(next_obs, np.float32))
+        self.terminal = torch.from_numpy(np.array(terminal, np.float32)).reshape(-1, 1)
         self.metadata = metadata or {}
 
     @classmethod

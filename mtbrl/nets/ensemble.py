@@ -71,3 +71,16 @@ class EnsembleMLP(nn.Module):
                 dst.weight.copy_(src.weight[index].t())
                 dst.bias.copy_(src.bias[index, 0])
         return mlp
+
+
+def concat_ensembles(ensembles: Sequence[EnsembleMLP]) -> EnsembleMLP:
+    """One EnsembleMLP whose members are all members of `ensembles`, in order."""
+    first = ensembles[0]
+    hidden = [layer.weight.shape[2] for layer in first.layers[:-1]]
+    members = sum(e.members for e in ensembles)
+    out = EnsembleMLP(members, first.layers[0].weight.shape[1], hidden, first.layers[-1].weight.shape[2])
+    with torch.no_grad():
+        for li, layer in enumerate(out.layers):
+            layer.weight.copy_(torch.cat([e.layers[li].weight for e in ensembles]))
+            layer.bias.copy_(torch.cat([e.layers[li].bias for e in ensembles]))
+    return out

@@ -19,7 +19,7 @@ from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
 from mtbrl.algos.online import rollout
 from mtbrl.config import ExperimentConfig, TeachersConfig, to_dict
-from mtbrl.data import TaskBatch
+from mtbrl.data import TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
 from mtbrl.pipeline.collect import task_file, task_seed, train_tasks
@@ -182,20 +182,33 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
     per_task = teachers.bcq.steps + teachers.reward_ensemble.steps + (
         teachers.next_state_ensemble.steps
         if get_distribution(cfg.distribution).differs_in == "dynamics" else 0)
-    board = ProgressBoard.remote()
-    refs = [_teachers_remote.remote(cfg.distribution, i, task, str(task_file(data_dir, i)), teachers,
-                                    task_seed(cfg.data_seed, i), str(Path(root).absolute()),
+    store = ArtifactStore(root)
+    cached, todo = {}, []
+    for i, task in enumerate(tasks):
+        keys = component_keys(teachers, read_metadata(task_file(data_dir, i))["content_sha256"],
+                              task_seed(cfg.data_seed, i), cfg.distribution)
+        if not evaluate and all(store.exists(name, key) for name, key in keys.items()):
+            cached[i] = {"task_index": i, "keys": keys, "trained": [], "cached": list(keys),
+                         "resumed_from_step": {},
+                         "wall_s": {n: store.meta(n, k).get("wall_s", 0.0) for n, k in keys.items()}}
+        else:
+            todo.append(i)
+    board = ProgressBoard.remote() if todo else None
+    refs = [_teachers_remote.remote(cfg.distribution, i, tasks[i], str(task_file(data_dir, i)),
+                                    teachers, task_seed(cfg.data_seed, i), str(Path(root).absolute()),
                                     evaluate=evaluate, horizon=cfg.evaluation.horizon, board=board)
-            for i, task in enumerate(tasks)]
+            for i in todo]
 
     def line(key, s):
         trained = ", ".join(s["trained"]) or "nothing (all cached)"
         ret = f"; BCQ return {s['bcq_return']:.1f}" if "bcq_return" in s else ""
         return f"  task {key}: trained {trained}{ret}"
 
-    results = wait_with_progress(refs, board, total=len(tasks) * per_task,
-                                 desc=f"teachers {cfg.distribution}", unit="step", on_result=line,
-                                 show=show)
+    done = wait_with_progress(refs, board, total=len(todo) * per_task,
+                              desc=f"teachers {cfg.distribution}", unit="step", on_result=line,
+                              keys=todo, show=show and bool(todo))
+    by_task = {**cached, **dict(zip(todo, done))}
+    results = [by_task[i] for i in range(len(tasks))]
     if show:
         trained = sum(len(s["trained"]) for s in results)
         cached = sum(len(s["cached"]) for s in results)

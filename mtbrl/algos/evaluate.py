@@ -1,0 +1,50 @@
+"""Alg. 5: evaluation of a task-inferring policy on unseen tasks.
+
+Per task: `episodes` episodes; the first with z drawn from the prior N(0, I), every later one
+with z drawn from the posterior of all transitions collected so far on that task (the context
+accumulates). The reported return is the mean of episodes `report_from`..`episodes` (3-5 in the
+paper: the first two are not counted), and every episode's return is kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtbrl.algos.policy import ContextPolicy
+
+
+@dataclass
+class TaskEvaluation:
+    episode_returns: list[float]
+    reported_return: float
+    context_sizes: list[int] = field(default_factory=list)
+
+
+def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report_from: int = 3,
+                  seed: int = 0) -> TaskEvaluation:
+    """Alg. 5 on one task. `policy.infer(context)` of an empty context must give the prior."""
+    generator = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)  # candidate-action noise inside `act`
+    transitions: list[np.ndarray] = []
+    returns, sizes = [], []
+    for episode in range(episodes):
+        context = torch.as_tensor(np.stack(transitions), dtype=torch.float32) if transitions \
+            else torch.zeros(0, 0)
+        posterior = policy.infer(context)
+        z = posterior.sample(generator)
+        sizes.append(len(transitions))
+        obs, _ = env.reset(seed=seed + episode)
+        done, total = False, 0.0
+        while not done:
+            action = policy.act(obs, z)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            transitions.append(np.concatenate([obs, action, [reward], next_obs]).astype(np.float32))
+            total += float(reward)
+            obs, done = next_obs, terminated or truncated
+        returns.append(total)
+    reported = float(np.mean(returns[report_from - 1:]))
+    return TaskEvaluation(returns, reported, sizes)

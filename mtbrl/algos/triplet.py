@@ -1,0 +1,70 @@
+"""The metric-learning losses: Eq. 13 on relabelled sets, and the hardest-pair mining of the
+"no transition relabelling" ablation (SPEC.md, Stage 2). d(p, q) = KL(p || q) in closed form."""
+
+from __future__ import annotations
+
+import torch
+
+from mtbrl.nets import Gaussian, kl_divergence, product_of_gaussians
+
+
+def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tensor,
+                       ranks: torch.Tensor, mine: torch.Tensor, margin: float) -> torch.Tensor:
+    """Eq. 13 per local task i: mean over j != i of
+    [KL(q(x_{j->i}) || q(c_{i,j})) - KL(q(x_{j->i}) || q(x_j)) + m]_+.
+
+    own: per-transition factors of every task's context c_j, (K, Nc, L).
+    relabelled: factors of c_j relabelled as task i, (K_l, K, Nc, L).
+    anchors: which relabelled transitions form x_{j->i}, (K_l, K, Nc) bool.
+    ranks: a random rank of each of c_i's transitions per pair; the |x_j| lowest form c_{i,j}.
+    mine: the global index of each local task, (K_l,).
+    Sets are zero-padded and masked in the product of Gaussians; a pair with no anchor adds
+    nothing and is left out of the mean (the official code added m for it). Returns (K_l,).
+    """
+    k_l, k, nc = anchors.shape
+    count = anchors.sum(-1)
+    anchor = product_of_gaussians(relabelled.mean, relabelled.var, anchors)
+    expand = lambda t: t.unsqueeze(0).expand(k_l, k, nc, t.shape[-1])  # noqa: E731
+    negative = product_of_gaussians(expand(own.mean), expand(own.var), anchors)
+    positive_mask = ranks < count.unsqueeze(-1)
+    mine_mean = own.mean[mine].unsqueeze(1).expand(k_l, k, nc, own.mean.shape[-1])
+    mine_var = own.var[mine].unsqueeze(1).expand(k_l, k, nc, own.var.shape[-1])
+    positive = product_of_gaussians(mine_mean, mine_var, positive_mask)
+    valid = count > 0
+    per_pair = torch.relu(kl_divergence(anchor, positive) - kl_divergence(anchor, negative) + margin)
+    per_pair = torch.where(valid, per_pair, torch.zeros_like(per_pair))
+    return per_pair.sum(-1) / valid.sum(-1).clamp_min(1)
+
+
+def mine_hardest(divergence: torch.Tensor, mine: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Indices (task, set) of the hardest positive and negative of each anchor.
+
+    divergence: KL(anchor || candidate), (K_l, N, K, N). The positive is the candidate of the
+    anchor's own task (not itself) with the largest divergence, the negative the candidate of
+    another task with the smallest. Returns two (K_l, N) flat indices into the (K, N) grid.
+    """
+    k_l, n, k, _ = divergence.shape
+    task = torch.arange(k).view(1, 1, k, 1)
+    same = task == mine.view(k_l, 1, 1, 1)
+    itself = same & (torch.arange(n).view(1, 1, 1, n) == torch.arange(n).view(1, n, 1, 1))
+    flat = lambda t: t.reshape(k_l, n, k * n)  # noqa: E731
+    inf = torch.tensor(float("inf"))
+    pos = flat(torch.where(same & ~itself, divergence, -inf)).argmax(-1)
+    neg = flat(torch.where(~same, divergence, inf)).argmin(-1)
+    return pos, neg
+
+
+def hardest_pair_triplet(posteriors: Gaussian, mine: torch.Tensor, margin: float) -> torch.Tensor:
+    """[KL(a || p) - KL(a || n) + m]_+ for every anchor posterior of the local tasks, (K_l, N).
+
+    posteriors: every task's N candidate-context posteriors, (K, N, L); the official code sums
+    these over anchors."""
+    k, n, dim = posteriors.mean.shape
+    anchor = Gaussian(posteriors.mean[mine][:, :, None, None], posteriors.var[mine][:, :, None, None])
+    divergence = kl_divergence(anchor, Gaussian(posteriors.mean[None, None], posteriors.var[None, None]))
+    with torch.no_grad():
+        pos, neg = mine_hardest(divergence, mine)
+    flat = divergence.reshape(len(mine), n, k * n)
+    d_pos = flat.gather(-1, pos.unsqueeze(-1)).squeeze(-1)
+    d_neg = flat.gather(-1, neg.unsqueeze(-1)).squeeze(-1)
+    return torch.relu(d_pos - d_neg + margin)

@@ -1,0 +1,93 @@
+"""Building a stage-2 method from the stage 0-1 artifacts, for the tasks one worker owns."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import ray
+import torch
+
+from mtbrl.algos.bcq import BCQ
+from mtbrl.algos.distill import VARIANTS, MBMLDistill, TeacherStack
+from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
+from mtbrl.algos.evaluate import evaluate_task
+from mtbrl.algos.policy import Students
+from mtbrl.config import ExperimentConfig
+from mtbrl.data import MultiTaskBatch, TaskBatch
+from mtbrl.envs import get_distribution, make_env, task_set
+from mtbrl.pipeline.artifacts import ArtifactStore
+from mtbrl.pipeline.collect import task_file
+from mtbrl.pipeline.runtime import set_torch_threads
+
+
+def split_tasks(n_tasks: int, world_size: int, rank: int) -> list[int]:
+    """Contiguous blocks, so gathering by rank keeps the global task order."""
+    return [int(i) for i in np.array_split(np.arange(n_tasks), world_size)[rank]]
+
+
+def load_bcq(store: ArtifactStore, key: str, cfg: ExperimentConfig) -> BCQ:
+    spec = get_distribution(cfg.distribution)
+    agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq)
+    agent.load_state_dict(store.load("bcq", key)[0])
+    return agent
+
+
+def load_ensemble(store: ArtifactStore, kind: str, key: str, cfg: ExperimentConfig) -> PredictionEnsemble:
+    spec = get_distribution(cfg.distribution)
+    target = "reward" if kind == "reward_ensemble" else "next_state"
+    model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg.teachers, kind))
+    model.load_state_dict(store.load(kind, key)[0])
+    return model
+
+
+def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Path,
+                    keys: list[dict], local: list[int], world_size: int = 1,
+                    gather=None, grad_sync=None):
+    """The stage-2 algorithm of `cfg.method` over the `local` tasks of len(keys) training tasks."""
+    store = ArtifactStore(root)
+    spec = get_distribution(cfg.distribution)
+    batches = MultiTaskBatch([TaskBatch.load(task_file(data_dir, i), cfg.distribution) for i in local])
+    common = {"local_tasks": local, "n_tasks": len(keys), "seed": cfg.seed,
+              "world_size": world_size, "grad_sync": grad_sync}
+    if gather is not None:
+        common["gather"] = gather
+    if cfg.method in VARIANTS:
+        teachers = TeacherStack([load_bcq(store, keys[i]["bcq"], cfg) for i in local])
+        relabeller = None
+        if cfg.method in ("full", "no_triplet"):
+            rewards = [load_ensemble(store, "reward_ensemble", keys[i]["reward_ensemble"], cfg)
+                       for i in local]
+            nexts = [load_ensemble(store, "next_state_ensemble", keys[i]["next_state_ensemble"], cfg)
+                     for i in local] if spec.differs_in == "dynamics" else None
+            relabeller = Relabeller(rewards, nexts)
+        torch.manual_seed(cfg.seed)  # identical initial students on every worker
+        students = Students(spec.obs_dim, spec.act_dim, spec.max_action, cfg.distill,
+                            phi=cfg.teachers.bcq.phi)
+        return MBMLDistill(students, teachers, batches, cfg.distill, cfg.method,
+                           relabeller=relabeller, **common)
+    raise NotImplementedError(f"method {cfg.method!r} is built elsewhere")
+
+
+def evaluation_tasks(cfg: ExperimentConfig) -> list:
+    tasks = task_set(cfg.distribution, cfg.evaluation.split)
+    return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
+
+
+@ray.remote(num_cpus=0)
+def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed):
+    set_torch_threads()
+    import mtbrl.envs  # noqa: F401
+
+    env = make_env(distribution, task=task, horizon=horizon)
+    return evaluate_task(policy, env, episodes, report_from, seed)
+
+
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
+    """Alg. 5 on every evaluation task, one Ray remote task per task."""
+    ref = ray.put(copy.deepcopy(policy))
+    ev = cfg.evaluation
+    return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
+                                            ev.report_from, seed + 1000 * i)
+                    for i, task in enumerate(evaluation_tasks(cfg))])

@@ -1,0 +1,276 @@
+"""Stage 2 as a Ray Train job: a TorchTrainer with 1..N CPU or GPU workers, the K tasks split
+across them; checkpoints of the full state every epoch, resumed from the last one.
+
+The loop talks to a small session object, so the same loop runs under Ray Train, inside a Tune
+trial, or in-process (one worker, no Train job), and writes the results table from rank 0.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+from mtbrl.config import ExperimentConfig, from_dict, to_dict
+from mtbrl.errors import TrainingError
+from mtbrl.pipeline import results
+from mtbrl.pipeline.artifacts import load_torch, save_torch
+from mtbrl.pipeline.distributed import (average_gradients, broadcast_parameters, gather_objects,
+                                        make_gather)
+from mtbrl.pipeline.runtime import set_torch_threads
+from mtbrl.pipeline.stage2 import build_algorithm, evaluate_policy, evaluation_tasks, split_tasks
+
+STATE_FILE = "state.pt"
+
+
+class LocalSession:
+    """One worker, no Ray Train: checkpoints under `run_dir/checkpoints/epoch_NNNNN`."""
+
+    rank, world_size = 0, 1
+
+    def __init__(self, run_dir: str | Path, keep: int = 2):
+        self.dir, self.keep = Path(run_dir) / "checkpoints", keep
+
+    @contextmanager
+    def checkpoint_dir(self):
+        done = sorted(self.dir.glob("epoch_*")) if self.dir.exists() else []
+        yield done[-1] if done else None
+
+    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
+        if checkpoint_dir is None:
+            return
+        target = self.dir / f"epoch_{metrics['epoch']:05d}"
+        tmp = self.dir / f".{target.name}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(checkpoint_dir, tmp)
+        shutil.rmtree(target, ignore_errors=True)
+        tmp.rename(target)
+        for old in sorted(self.dir.glob("epoch_*"))[: -self.keep]:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+class TrainSession:
+    """Inside a Ray Train worker."""
+
+    def __init__(self):
+        import ray.train
+
+        self.train = ray.train
+        ctx = ray.train.get_context()
+        self.rank, self.world_size = ctx.get_world_rank(), ctx.get_world_size()
+
+    @contextmanager
+    def checkpoint_dir(self):
+        ckpt = self.train.get_checkpoint()
+        if ckpt is None:
+            yield None
+        else:
+            with ckpt.as_directory() as d:
+                yield Path(d)
+
+    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
+        ckpt = None if checkpoint_dir is None else self.train.Checkpoint.from_directory(checkpoint_dir)
+        self.train.report(metrics, checkpoint=ckpt)
+
+
+def stage2_loop(config: dict, session) -> None:
+    """Train `cfg.method` for cfg.stage2.epochs epochs; evaluate every eval_every epochs."""
+    cfg = from_dict(ExperimentConfig, config["cfg"], "stage2 config")
+    rank, world = session.rank, session.world_size
+    set_torch_threads(cfg.stage2.cpus_per_worker)
+    keys = config["keys"]
+    counts = [len(split_tasks(len(keys), world, r)) for r in range(world)]
+    local = split_tasks(len(keys), world, rank)
+    parallel = world > 1
+    algo = build_algorithm(cfg, config["root"], config["data_dir"], keys, local, world,
+                           gather=make_gather(counts) if parallel else None,
+                           grad_sync=average_gradients if parallel else None)
+    if parallel:
+        broadcast_parameters(algo.model)
+    start_epoch, wall_before = 0, 0.0
+    with session.checkpoint_dir() as d:
+        if d is not None:
+            state = load_torch(Path(d) / STATE_FILE)
+            algo.load_state_dict(state["algo"])
+            start_epoch, wall_before = state["epoch"] + 1, state["wall_s"]
+    run_dir = Path(config["run_dir"])
+    table = run_dir / "metrics.parquet"
+    ident = config["identity"]
+    start = time.time()
+    epochs = cfg.stage2.epochs if getattr(algo, "trains", True) else 1
+    for epoch in range(start_epoch, epochs):
+        sums: dict[str, float] = {}
+        steps = cfg.stage2.steps_per_epoch if getattr(algo, "trains", True) else 0
+        for _ in range(steps):
+            for k, v in algo.train_step().items():
+                sums[k] = sums.get(k, 0.0) + v
+        metrics = {k: v / max(steps, 1) for k, v in sums.items()}
+        _check(metrics, epoch, cfg)
+        evaluate = (epoch + 1) % cfg.stage2.eval_every == 0 or epoch == epochs - 1
+        evaluations = None
+        if evaluate and rank == 0:
+            returns = evaluate_policy(algo.policy(), cfg, seed=cfg.seed * 7919 + epoch)
+            evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg), returns))
+        state = algo.state_dict()
+        if parallel:  # every rank owns its tasks' generators: collect them all
+            merged = {}
+            for part in gather_objects(state.get("generators", {})):
+                merged.update(part)
+            state["generators"] = merged
+        wall = wall_before + time.time() - start
+        progress = {"epoch": epoch, "gradient_steps": algo.steps, "wall_s": wall}
+        report = {**progress, **metrics}
+        if evaluations:
+            report["mean_return"] = sum(e.reported_return for *_, e in evaluations) / len(evaluations)
+        if rank == 0:
+            results.upsert(table, results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
+                                                      cfg.evaluation.split))
+            with tempfile.TemporaryDirectory() as tmp:
+                save_torch(Path(tmp) / STATE_FILE, {"algo": state, "epoch": epoch, "wall_s": wall,
+                                                    "config": to_dict(cfg)})
+                session.report(report, Path(tmp))
+        else:
+            session.report(report, None)
+
+
+def _check(metrics: dict, epoch: int, cfg: ExperimentConfig) -> None:
+    for key, value in metrics.items():
+        if value != value:
+            raise TrainingError(f"NaN in {key} at epoch {epoch} ({cfg.method}); lower the learning "
+                                "rate or check the task batches")
+    if metrics.get("accepted_frac") == 0.0:
+        raise TrainingError(
+            f"empty context after relabelling in epoch {epoch}: distill.reward_threshold="
+            f"{cfg.distill.reward_threshold} accepted no transition of another task; raise it or "
+            "check the reward ensembles")
+
+
+def _train_loop_per_worker(config: dict) -> None:
+    stage2_loop(config, TrainSession())
+
+
+def _gradient_probe_loop(config: dict) -> None:
+    """Diagnostic: the all-reduced gradients of the first step, reported by rank 0."""
+    session = TrainSession()
+    cfg = from_dict(ExperimentConfig, config["cfg"], "stage2 config")
+    set_torch_threads(cfg.stage2.cpus_per_worker)
+    keys, world = config["keys"], session.world_size
+    counts = [len(split_tasks(len(keys), world, r)) for r in range(world)]
+    parallel = world > 1
+    algo = build_algorithm(cfg, config["root"], config["data_dir"], keys,
+                           split_tasks(len(keys), world, session.rank), world,
+                           gather=make_gather(counts) if parallel else None,
+                           grad_sync=average_gradients if parallel else None)
+    if parallel:
+        broadcast_parameters(algo.model)
+    algo.train_step(apply=False)
+    grads = torch.cat([p.grad.reshape(-1) for p in algo.model.parameters()])
+    if session.rank == 0:
+        with tempfile.TemporaryDirectory() as tmp:
+            torch.save(grads, Path(tmp) / "grads.pt")
+            session.report({"epoch": 0}, Path(tmp))
+    else:
+        session.report({"epoch": 0}, None)
+
+
+def first_step_gradients(cfg: ExperimentConfig, root: str | Path, stages, workers: int,
+                         run_dir: str | Path) -> torch.Tensor:
+    """The gradients of the first stage-2 step as `workers` Train workers all-reduce them."""
+    from ray.train import RunConfig, ScalingConfig
+    from ray.train.torch import TorchTrainer
+
+    config = {"cfg": to_dict(cfg), "root": str(Path(root).absolute()),
+              "data_dir": str(stages.data_dir), "keys": [s["keys"] for s in stages.teachers]}
+    trainer = TorchTrainer(_gradient_probe_loop, train_loop_config=config,
+                           scaling_config=ScalingConfig(num_workers=workers,
+                                                        resources_per_worker={"CPU": 1}),
+                           run_config=RunConfig(name="probe", storage_path=str(Path(run_dir).absolute())))
+    result = trainer.fit()
+    with result.checkpoint.as_directory() as d:
+        return torch.load(Path(d) / "grads.pt")
+
+
+def run_stage2(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, stages,
+               experiment: str = "manual", trial_id: str | None = None, in_process: bool = False,
+               params: dict | None = None, show: bool = True) -> list[dict]:
+    """Run (or resume) the stage-2 method of `cfg`; returns the rows of the results table."""
+    run_dir = Path(run_dir).absolute()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    trial_id = trial_id or run_dir.name
+    keys = [s["keys"] for s in stages.teachers]
+    config = {"cfg": to_dict(cfg), "root": str(Path(root).absolute()), "data_dir": str(stages.data_dir),
+              "keys": keys, "run_dir": str(run_dir),
+              "identity": results.identity(cfg, experiment, trial_id, params,
+                                           (stages.stage0_s, stages.stage1_s),
+                                           {"data": stages.data_dir.name, "teachers": keys})}
+    watcher = _Watcher(run_dir / "metrics.parquet", cfg.stage2.epochs, cfg.method, show)
+    watcher.start()
+    try:
+        if in_process or cfg.stage2.num_workers < 1:
+            stage2_loop(config, LocalSession(run_dir))
+        else:
+            _fit_trainer(cfg, run_dir, config)
+    finally:
+        watcher.stop()
+    return results.read_results(run_dir / "metrics.parquet").to_pylist()
+
+
+def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
+    from ray.train import CheckpointConfig, RunConfig, ScalingConfig
+    from ray.train.torch import TorchTrainer
+
+    s2 = cfg.stage2
+    trainer = TorchTrainer(
+        _train_loop_per_worker, train_loop_config=config,
+        scaling_config=ScalingConfig(num_workers=s2.num_workers, use_gpu=s2.use_gpu,
+                                     resources_per_worker={"CPU": s2.cpus_per_worker}),
+        run_config=RunConfig(name="train", storage_path=str(run_dir),
+                             checkpoint_config=CheckpointConfig(num_to_keep=2)))
+    result = trainer.fit()
+    if result.error is not None:
+        raise result.error
+
+
+class _Watcher:
+    """Prints one progress line per finished epoch by reading the results table rank 0 writes."""
+
+    def __init__(self, table: Path, epochs: int, method: str, show: bool):
+        self.table, self.epochs, self.method, self.show = table, epochs, method, show
+        self.seen = -1
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> None:
+        if self.show:
+            self._thread.start()
+
+    def stop(self) -> None:
+        if self.show:
+            self._stop.set()
+            self._thread.join()
+            self._poll()
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0):
+            self._poll()
+
+    def _poll(self) -> None:
+        if not self.table.exists():
+            return
+        try:
+            rows = results.read_results(self.table).to_pylist()
+        except Exception:  # noqa: BLE001 - a table being replaced is read again next second
+            return
+        for epoch in sorted({r["epoch"] for r in rows if r["epoch"] > self.seen}):
+            epoch_rows = [r for r in rows if r["epoch"] == epoch]
+            r = epoch_rows[0]
+            ret = f", test return {r['mean_return']:.1f}" if r["mean_return"] is not None else ""
+            loss = f"loss {r['loss']:.3f}" if r["loss"] is not None else "evaluation only"
+            print(f"[{self.method}] epoch {epoch + 1}/{self.epochs}: {loss}{ret} "
+                  f"({r['wall_s']:.0f} s)", flush=True)
+            self.seen = epoch

@@ -1,0 +1,163 @@
+"""Contract tests of BCQ and the batched ensembles on tiny tensors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mtbrl.algos.bcq import BCQ
+from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
+from mtbrl.config import BCQConfig, EnsembleConfig
+from mtbrl.data import TaskBatch, Transitions
+from mtbrl.nets import MLP, EnsembleMLP
+
+CFG = BCQConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), vae_hidden=(64, 64), lr=1e-3,
+                batch_size=64)
+
+
+def fixed_batch(n=64, obs_dim=3, act_dim=2, seed=0, terminal=0.0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, obs_dim, generator=g)
+    return Transitions(obs, torch.rand(n, act_dim, generator=g) * 2 - 1,
+                       torch.randn(n, 1, generator=g), torch.randn(n, obs_dim, generator=g),
+                       torch.full((n, 1), terminal))
+
+
+def test_update_reduces_critic_loss_on_a_fixed_batch():
+    torch.manual_seed(0)
+    agent = BCQ(3, 2, 1.0, CFG)
+    batch = fixed_batch()
+    first = agent.update(batch)["critic_loss"]
+    for _ in range(300):
+        last = agent.update(batch)["critic_loss"]
+    assert np.isfinite(last) and last < 0.5 * first
+
+
+def test_target_uses_one_minus_terminal():
+    torch.manual_seed(0)
+    agent = BCQ(3, 2, 1.0, CFG)
+    batch = fixed_batch(terminal=1.0)
+    y = agent.td_target(batch.reward, batch.next_obs, batch.terminal)
+    torch.testing.assert_close(y, batch.reward)  # no bootstrap through a true termination
+    alive = fixed_batch(terminal=0.0)
+    assert not torch.allclose(agent.td_target(alive.reward, alive.next_obs, alive.terminal), alive.reward)
+
+
+def test_perturbation_stays_within_phi_max_action():
+    torch.manual_seed(0)
+    agent = BCQ(3, 2, 2.0, BCQConfig(actor_hidden=(16,), phi=0.05))
+    with torch.no_grad():
+        for p in agent.actor.parameters():
+            p.mul_(50.0)  # saturate the tanh on purpose
+        a = torch.rand(500, 2) * 3.0 - 1.5
+        moved = agent.actor(torch.randn(500, 3), a)
+    assert (moved - a).abs().max() <= 0.05 * 2.0 + 1e-6
+    assert moved.abs().max() <= 2.0
+
+
+def test_vae_reconstructs_a_one_dimensional_action_manifold():
+    """Actions lie on the curve a = (sin t, cos t) with t = s; samples must land near it."""
+    torch.manual_seed(0)
+    agent = BCQ(1, 2, 1.0, BCQConfig(vae_hidden=(64, 64), lr=3e-3))
+    for _ in range(1500):
+        s = torch.rand(128, 1) * 2 - 1
+        a = torch.cat([torch.sin(s), torch.cos(s)], dim=1) * 0.9
+        loss = agent.vae.loss(s, a)
+        agent.vae_opt.zero_grad()
+        loss.backward()
+        agent.vae_opt.step()
+    s = torch.rand(256, 1) * 2 - 1
+    with torch.no_grad():
+        sample = agent.vae.sample(s)
+    truth = torch.cat([torch.sin(s), torch.cos(s)], dim=1) * 0.9
+    err = (sample - truth).norm(dim=1).mean().item()
+    random_err = (torch.rand(256, 2) * 2 - 1 - truth).norm(dim=1).mean().item()
+    assert err < 0.1 and err < 0.1 * random_err
+
+
+def test_save_load_gives_the_same_actions(tmp_path):
+    torch.manual_seed(0)
+    agent = BCQ(3, 2, 1.0, CFG)
+    for _ in range(20):
+        agent.update(fixed_batch())
+    torch.save(agent.state_dict(), tmp_path / "bcq.pt")
+    clone = BCQ(3, 2, 1.0, CFG)
+    clone.load_state_dict(torch.load(tmp_path / "bcq.pt"))
+    obs = np.array([0.1, -0.2, 0.3])
+    torch.manual_seed(7)
+    a1 = agent.act(obs)
+    torch.manual_seed(7)
+    a2 = clone.act(obs)
+    np.testing.assert_array_equal(a1, a2)
+    assert clone.steps == agent.steps == 20
+    # the optimiser state came along: one more identical update keeps them identical
+    torch.manual_seed(3)
+    agent.update(fixed_batch(seed=5))
+    torch.manual_seed(3)
+    clone.update(fixed_batch(seed=5))
+    for p, q in zip(agent.critic.parameters(), clone.critic.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_batched_ensemble_equals_separate_mlps():
+    torch.manual_seed(0)
+    mlps = [MLP(5, [16, 16], 3) for _ in range(4)]
+    ens = EnsembleMLP.stack(mlps)
+    x = torch.randn(10, 5)
+    out = ens(x)
+    assert out.shape == (4, 10, 3)
+    for i, m in enumerate(mlps):
+        torch.testing.assert_close(out[i], m(x))
+        torch.testing.assert_close(ens.member(i)(x), m(x))
+    per_member = torch.randn(4, 10, 5)
+    for i, m in enumerate(mlps):
+        torch.testing.assert_close(ens(per_member)[i], m(per_member[i]))
+
+
+def test_reward_ensemble_is_confident_on_data_and_uncertain_far_away():
+    torch.manual_seed(0)
+    n = 2000
+    obs = torch.rand(n, 3) * 2 - 1
+    action = torch.rand(n, 2) * 2 - 1
+    reward = (obs.sum(1, keepdim=True) - action[:, :1] ** 2)
+    batch = TaskBatch(obs.numpy(), action.numpy(), reward.numpy(), obs.numpy(), np.zeros(n))
+    cfg = EnsembleConfig(members=8, hidden=(64,), lr=3e-3, batch_size=128, steps=800)
+    model = PredictionEnsemble(3, 2, "reward", cfg)
+    trainer = EnsembleTrainer(model, batch)
+    gen = torch.Generator().manual_seed(0)
+    losses = [trainer.update(gen)["loss"] for _ in range(cfg.steps)]
+    assert np.mean(losses[-50:]) < 0.1 * np.mean(losses[:10])
+    mean, std = model.mean_std(obs[:200], action[:200])
+    assert mean.shape == (200, 1) and std.shape == (200, 1)
+    assert (mean - reward[:200]).abs().mean() < 0.1
+    far_mean, far_std = model.mean_std(obs[:200] * 8, action[:200] * 8)
+    assert far_std.mean() > 5 * std.mean()
+
+
+def test_one_member_ensemble_has_zero_std():
+    model = PredictionEnsemble(3, 2, "reward", EnsembleConfig(members=1, hidden=(8,)))
+    _, std = model.mean_std(torch.randn(4, 3), torch.randn(4, 2))
+    assert torch.all(std == 0)
+
+
+def test_next_state_ensemble_predicts_states():
+    torch.manual_seed(0)
+    n = 1000
+    obs = np.random.default_rng(0).normal(size=(n, 3)).astype(np.float32)
+    act = np.random.default_rng(1).uniform(-1, 1, (n, 2)).astype(np.float32)
+    nxt = obs + 0.1 * np.concatenate([act, act[:, :1]], 1)
+    batch = TaskBatch(obs, act, np.zeros(n), nxt, np.zeros(n))
+    model = PredictionEnsemble(3, 2, "next_state", EnsembleConfig(members=4, hidden=(64, 64),
+                                                                   lr=3e-3, steps=400))
+    trainer = EnsembleTrainer(model, batch)
+    for _ in range(400):
+        trainer.update()
+    mean, std = model.mean_std(torch.from_numpy(obs[:50]), torch.from_numpy(act[:50]))
+    assert mean.shape == (50, 3) and std.shape == (50, 3)
+    assert (mean - torch.from_numpy(nxt[:50])).abs().mean() < 0.02
+
+
+def test_bad_target_name():
+    with pytest.raises(ValueError, match="target must be"):
+        PredictionEnsemble(3, 2, "value", EnsembleConfig())

@@ -1,0 +1,90 @@
+"""Stage 1 through Ray: artifacts per task, the content-hash cache, resume after a kill."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import torch
+
+from mtbrl.pipeline.artifacts import ArtifactStore
+from mtbrl.pipeline.collect import task_file, task_seed
+from mtbrl.pipeline.teachers import run_teachers, train_task_teachers
+
+
+def test_stage_produces_artifacts_for_each_task(tiny_teachers, tiny_root):
+    store = ArtifactStore(tiny_root)
+    assert [s["task_index"] for s in tiny_teachers] == [0, 1]
+    for s in tiny_teachers:
+        assert set(s["keys"]) == {"bcq", "reward_ensemble"}  # HalfCheetahVel: reward differs only
+        for kind, key in s["keys"].items():
+            state, meta = store.load(kind, key)
+            assert meta["task_index"] == s["task_index"] and meta["steps"] > 0
+            assert meta["history"][-1]["step"] == meta["steps"]
+
+
+def test_second_run_finds_everything_in_the_cache(tiny_teachers, tiny_cfg, tiny_data, tiny_root):
+    store = ArtifactStore(tiny_root)
+    before = {(k, key): (store.dir(k, key) / "model.pt").stat().st_mtime_ns
+              for s in tiny_teachers for k, key in s["keys"].items()}
+    again = run_teachers(tiny_cfg, tiny_data[0], tiny_root, show=False)
+    assert all(s["trained"] == [] for s in again)
+    assert [s["keys"] for s in again] == [s["keys"] for s in tiny_teachers]
+    after = {(k, key): (store.dir(k, key) / "model.pt").stat().st_mtime_ns
+             for s in again for k, key in s["keys"].items()}
+    assert before == after
+
+
+def test_changed_config_retrains_only_that_component(tiny_teachers, tiny_cfg, tiny_data, tiny_root):
+    cfg = tiny_cfg.replace({"teachers.reward_ensemble.steps": 150})
+    result = train_task_teachers("HalfCheetahVel", 0, 0.0, task_file(tiny_data[0], 0), cfg.teachers,
+                                 task_seed(cfg.data_seed, 0), tiny_root)
+    assert result["trained"] == ["reward_ensemble"] and result["cached"] == ["bcq"]
+    assert result["keys"]["bcq"] == tiny_teachers[0]["keys"]["bcq"]
+    assert result["keys"]["reward_ensemble"] != tiny_teachers[0]["keys"]["reward_ensemble"]
+
+
+KILLABLE = """
+import sys, torch
+torch.set_num_threads(1)
+from mtbrl.config import load_preset
+from mtbrl.pipeline.teachers import train_task_teachers
+cfg = load_preset("tiny", "HalfCheetahVel").replace(
+    {"teachers.bcq.steps": 1500, "teachers.checkpoint_every": 50})
+train_task_teachers("HalfCheetahVel", 0, 0.0, sys.argv[1], cfg.teachers, 7, sys.argv[2])
+"""
+
+
+def test_killed_teacher_resumes_from_its_checkpoint(tiny_data, tmp_path, tiny_cfg):
+    torch.set_num_threads(1)
+    data = str(task_file(tiny_data[0], 0))
+    cfg = tiny_cfg.replace({"teachers.bcq.steps": 1500, "teachers.checkpoint_every": 50})
+    killed_root = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", KILLABLE, data, str(killed_root)],
+                            env={**os.environ, "PYTHONPATH": os.getcwd()})
+    ckpts = killed_root / "artifacts" / "bcq"
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(ckpts.glob("*/checkpoint.pt")):
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    ckpt = list(ckpts.glob("*/checkpoint.pt"))
+    assert ckpt, "the teacher wrote a checkpoint before it was killed"
+    assert not list(ckpts.glob("*/model.pt")), "it was killed before it finished"
+    saved_step = torch.load(ckpt[0], weights_only=False)["trainer"]["steps"]
+    assert 0 < saved_step < 1500
+
+    resumed = train_task_teachers("HalfCheetahVel", 0, 0.0, data, cfg.teachers, 7, killed_root)
+    assert resumed["resumed_from_step"]["bcq"] == saved_step
+    straight = train_task_teachers("HalfCheetahVel", 0, 0.0, data, cfg.teachers, 7, tmp_path / "straight")
+    assert straight["resumed_from_step"]["bcq"] == 0
+    a, meta_a = ArtifactStore(killed_root).load("bcq", resumed["keys"]["bcq"])
+    b, _ = ArtifactStore(tmp_path / "straight").load("bcq", straight["keys"]["bcq"])
+    assert a["steps"] == b["steps"] == 1500 and meta_a["resumed_from_step"] == saved_step
+    for name in ("critic", "actor", "vae", "critic_target"):
+        for key in a[name]:
+            torch.testing.assert_close(a[name][key], b[name][key], rtol=0, atol=0)

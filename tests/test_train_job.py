@@ -1,0 +1,97 @@
+"""Stage 2 through Ray Train: 1 and 2 workers, checkpoints every epoch, exact resume after a
+kill, and 2-worker gradients equal to 1-worker ones."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from mtbrl.pipeline.artifacts import load_torch
+from mtbrl.pipeline.stages import Stages
+from mtbrl.pipeline.train_job import first_step_gradients, run_stage2
+
+
+@pytest.fixture(scope="module")
+def stages(tiny_data, tiny_teachers):
+    return Stages(tiny_data[0], tiny_teachers, tiny_data[1])
+
+
+def checkpoints(run_dir: Path) -> list[Path]:
+    return sorted(p for p in (run_dir / "train").glob("checkpoint_*") if p.is_dir())
+
+
+def latest_state(run_dir: Path) -> dict:
+    return load_torch(checkpoints(run_dir)[-1] / "state.pt")
+
+
+def test_one_worker_run_learns_and_checkpoints_every_epoch(stages, tiny_cfg, tiny_root, tmp_path):
+    cfg = tiny_cfg.replace({"stage2.epochs": 3, "stage2.steps_per_epoch": 20,
+                            "teachers.checkpoint_every": 100})
+    rows = run_stage2(cfg, tiny_root, tmp_path / "run", stages, show=False)
+    epochs = sorted({r["epoch"] for r in rows})
+    assert epochs == [0, 1, 2]
+    loss = {r["epoch"]: r["loss"] for r in rows}
+    assert loss[2] < loss[0]
+    evaluated = [r for r in rows if r["task_index"] >= 0]
+    assert {r["task_index"] for r in evaluated} == {0, 1}
+    assert all(len(r["episode_returns"]) == cfg.evaluation.episodes for r in evaluated)
+    assert len(checkpoints(tmp_path / "run")) == 2  # one per epoch, the last two kept
+    assert latest_state(tmp_path / "run")["epoch"] == 2
+
+
+KILL_SCRIPT = """
+import sys
+from mtbrl.config import load_preset
+from mtbrl.pipeline.runtime import ensure_ray
+from mtbrl.pipeline.stages import ensure_stages
+from mtbrl.pipeline.train_job import run_stage2
+ensure_ray(address=sys.argv[1])
+cfg = load_preset("tiny", "HalfCheetahVel").replace(
+    {"stage2.epochs": 3, "stage2.steps_per_epoch": 60, "stage2.num_workers": 2})
+stages = ensure_stages(cfg, sys.argv[2], show=False)
+run_stage2(cfg, sys.argv[2], sys.argv[3], stages, show=False)
+"""
+
+
+def test_two_worker_run_killed_after_epoch_one_resumes_exactly(stages, tiny_cfg, tiny_root,
+                                                                tmp_path, ray_session):
+    cfg = tiny_cfg.replace({"stage2.epochs": 3, "stage2.steps_per_epoch": 60,
+                            "stage2.num_workers": 2})
+    killed = tmp_path / "killed"
+    address = ray_session.get_runtime_context().gcs_address
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, address, str(tiny_root), str(killed)],
+                            env={**os.environ, "PYTHONPATH": os.getcwd()})
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if (killed / "train").exists() and checkpoints(killed):
+            break
+        time.sleep(0.1)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert latest_state(killed)["epoch"] == 0, "killed after the first epoch's checkpoint"
+    time.sleep(2)  # let Ray reap the dead driver's workers
+    rows = run_stage2(cfg, tiny_root, killed, stages, show=False)
+    assert sorted({r["epoch"] for r in rows}) == [0, 1, 2]
+    keys = [(r["epoch"], r["task_index"]) for r in rows]
+    assert len(keys) == len(set(keys)), "no duplicated rows after the resume"
+    straight = tmp_path / "straight"
+    run_stage2(cfg, tiny_root, straight, stages, show=False)
+    a, b = latest_state(killed), latest_state(straight)
+    assert a["epoch"] == b["epoch"] == 2
+    assert a["algo"]["steps"] == b["algo"]["steps"] == 180
+    for name, tensor in a["algo"]["students"].items():
+        torch.testing.assert_close(tensor, b["algo"]["students"][name], rtol=0, atol=0)
+
+
+def test_two_worker_gradients_equal_one_worker_gradients(stages, tiny_cfg, tiny_root, tmp_path):
+    one = first_step_gradients(tiny_cfg, tiny_root, stages, 1, tmp_path / "one")
+    two = first_step_gradients(tiny_cfg, tiny_root, stages, 2, tmp_path / "two")
+    assert one.shape == two.shape and one.abs().sum() > 0
+    torch.testing.assert_close(one, two, rtol=1e-5, atol=1e-6)

@@ -52,6 +52,8 @@ class CollectConfig:
     random_steps: int = 10_000
     updates_per_step: int = 1
     horizon: int | None = None  # None: the distribution's horizon (only `tiny` shortens it)
+    # tasks trained together as one batched SAC inside one Ray task (1: a Ray task per task)
+    tasks_per_worker: int = 1
     sac: SACConfig = field(default_factory=SACConfig)
 
 
@@ -96,6 +98,8 @@ class TeachersConfig:
     next_state_ensemble: EnsembleConfig = field(
         default_factory=lambda: EnsembleConfig(hidden=(256,) * 6, steps=20_000))
     checkpoint_every: int = 5_000
+    # BCQ teachers trained together as one batched model inside one Ray task (1: a task each)
+    tasks_per_worker: int = 1
 
 
 @dataclass(frozen=True)
@@ -155,6 +159,7 @@ class Stage2Config:
     num_workers: int = 1
     use_gpu: bool = False
     cpus_per_worker: int = 1
+    single_task_index: int = 0  # "single_task_bcq" (appendix G): the training task whose teacher acts
 
 
 @dataclass(frozen=True)

@@ -39,9 +39,10 @@ def test_target_uses_one_minus_terminal():
     agent = BCQ(3, 2, 1.0, CFG)
     batch = fixed_batch(terminal=1.0)
     y = agent.td_target(batch.reward, batch.next_obs, batch.terminal)
-    torch.testing.assert_close(y, batch.reward)  # no bootstrap through a true termination
+    torch.testing.assert_close(y[0], batch.reward)  # no bootstrap through a true termination
     alive = fixed_batch(terminal=0.0)
-    assert not torch.allclose(agent.td_target(alive.reward, alive.next_obs, alive.terminal), alive.reward)
+    assert not torch.allclose(agent.td_target(alive.reward, alive.next_obs, alive.terminal)[0],
+                              alive.reward)
 
 
 def test_perturbation_stays_within_phi_max_action():

@@ -60,8 +60,8 @@ def test_sac_learns_to_track_the_target_velocity():
     agent = SAC(20, 6, 1.0, cfg)
     steps = 14_000
     buffer = ReplayBuffer(steps, 20, 6)
-    log = run_sac(env, agent, buffer, steps, random_steps=1000, updates_per_step=1,
-                  batch_size=128, seed=0, generator=torch.Generator().manual_seed(0))
+    log, = run_sac([env], agent, [buffer], steps, random_steps=1000, updates_per_step=1,
+                   batch_size=128, seeds=[0], generator=torch.Generator().manual_seed(0))
     errors = [-m["reward_forward"] for m in log.info_means]
     first, last = np.mean(errors[:3]), np.mean(errors[-5:])  # 200-step episodes
     assert last <= 0.5 * first, f"mean |v-g| first episodes {first:.3f}, last {last:.3f}"

@@ -65,7 +65,7 @@ def test_killed_teacher_resumes_from_its_checkpoint(tiny_data, tmp_path, tiny_cf
     killed_root = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-c", KILLABLE, data, str(killed_root)],
                             env={**os.environ, "PYTHONPATH": os.getcwd()})
-    ckpts = killed_root / "artifacts" / "bcq"
+    ckpts = killed_root / "artifacts" / "bcq_group"
     deadline = time.time() + 120
     while time.time() < deadline and not list(ckpts.glob("*/checkpoint.pt")):
         time.sleep(0.05)
@@ -74,7 +74,7 @@ def test_killed_teacher_resumes_from_its_checkpoint(tiny_data, tmp_path, tiny_cf
     proc.wait()
     ckpt = list(ckpts.glob("*/checkpoint.pt"))
     assert ckpt, "the teacher wrote a checkpoint before it was killed"
-    assert not list(ckpts.glob("*/model.pt")), "it was killed before it finished"
+    assert not list((killed_root / "artifacts" / "bcq").glob("*/model.pt")), "killed before the end"
     saved_step = torch.load(ckpt[0], weights_only=False)["trainer"]["steps"]
     assert 0 < saved_step < 1500
 

@@ -24,7 +24,8 @@ from mtbrl.algos.policy import Students
 from mtbrl.algos.triplet import hardest_pair_triplet, relabelled_triplet
 from mtbrl.config import DistillConfig
 from mtbrl.data import MultiTaskBatch, Transitions
-from mtbrl.nets import EnsembleMLP, Gaussian, kl_standard_normal, product_of_gaussians
+from mtbrl.nets import (EnsembleMLP, Gaussian, concat_ensembles, kl_standard_normal,
+                        product_of_gaussians)
 
 VARIANTS = ("full", "no_relabelling", "no_triplet", "neither")
 
@@ -36,9 +37,10 @@ class TeacherStack(nn.Module):
         super().__init__()
         first = teachers[0]
         self.max_action, self.latent_dim = first.actor.max_action, first.vae.latent_dim
-        self.q1 = EnsembleMLP.stack([t.q1_network() for t in teachers])
-        self.decoder = EnsembleMLP.stack([t.vae.decoder for t in teachers])
-        self.perturb = EnsembleMLP.stack([t.actor.net for t in teachers])
+        self.q1 = EnsembleMLP.stack([t.critic.member(2 * m) for t in teachers
+                                     for m in range(t.members)])
+        self.decoder = concat_ensembles([t.vae.decoder for t in teachers])
+        self.perturb = concat_ensembles([t.actor.net for t in teachers])
         self.requires_grad_(False)
 
     def targets(self, obs: torch.Tensor, action: torch.Tensor, nu: torch.Tensor):

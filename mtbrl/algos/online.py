@@ -73,46 +73,63 @@ def rollout(env: gym.Env, policy: Callable[[np.ndarray], np.ndarray], episodes: 
     return returns
 
 
-def run_sac(env: gym.Env, agent, buffer: ReplayBuffer, steps: int, random_steps: int,
-            updates_per_step: int, batch_size: int, seed: int, task_index: int = 0,
-            on_episode: Callable[[EpisodeLog], None] | None = None,
+def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
+            random_steps: int, updates_per_step: int, batch_size: int, seeds: list[int],
+            task_indices: list[int] | None = None,
+            on_episode: Callable[[int, EpisodeLog], None] | None = None,
             on_step: Callable[[int], None] | None = None,
-            generator: torch.Generator | None = None) -> EpisodeLog:
-    """Interact for `steps` steps, storing every transition and updating `agent` from the buffer.
+            generator: torch.Generator | None = None) -> list[EpisodeLog]:
+    """Interact for `steps` steps in each of the M envs, storing every transition in its own
+    buffer and updating the M-member `agent` from them (member m learns from buffer m only).
 
     Random actions for the first `random_steps` steps, then the agent's stochastic policy with
     `updates_per_step` gradient steps per environment step (SPEC.md Stage 0; Alg. 9 for transfer).
-    `on_step(t)` is called after each environment step t = 1..steps (evaluations, checkpoints).
+    `on_episode(m, log)` after every finished episode, `on_step(t)` after each step t = 1..steps.
     """
-    log = EpisodeLog()
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    episode, t_ep, ep_return, sums = 0, 0, 0.0, {}
+    m_envs = len(envs)
+    task_indices = task_indices or list(range(m_envs))
+    logs = [EpisodeLog() for _ in envs]
+    obs = []
+    for env, seed in zip(envs, seeds):
+        env.action_space.seed(seed)
+        obs.append(env.reset(seed=seed)[0])
+    episode, t_ep, ep_return = [0] * m_envs, [0] * m_envs, [0.0] * m_envs
+    sums: list[dict] = [{} for _ in envs]
     second = agent.cfg.separate_critic_batches
     for t in range(steps):
-        action = env.action_space.sample() if t < random_steps else agent.act(obs)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        buffer.add(task_index=task_index, episode=episode, step=t_ep, obs=obs, action=action,
-                   reward=reward, next_obs=next_obs, terminal=terminated, truncated=truncated)
-        ep_return += float(reward)
-        for key, value in info.items():
-            if isinstance(value, (int, float, np.floating)) and not isinstance(value, bool):
-                sums[key] = sums.get(key, 0.0) + float(value)
-        t_ep += 1
-        obs = next_obs
-        if t >= random_steps and buffer.size >= batch_size:
+        actions = ([env.action_space.sample() for env in envs] if t < random_steps
+                   else agent.act(np.stack(obs)))
+        for m, env in enumerate(envs):
+            next_obs, reward, terminated, truncated, info = env.step(actions[m])
+            buffers[m].add(task_index=task_indices[m], episode=episode[m], step=t_ep[m], obs=obs[m],
+                           action=actions[m], reward=reward, next_obs=next_obs,
+                           terminal=terminated, truncated=truncated)
+            ep_return[m] += float(reward)
+            for key, value in info.items():
+                if isinstance(value, (int, float, np.floating)) and not isinstance(value, bool):
+                    sums[m][key] = sums[m].get(key, 0.0) + float(value)
+            t_ep[m] += 1
+            obs[m] = next_obs
+            if terminated or truncated:
+                log = logs[m]
+                log.returns.append(ep_return[m])
+                log.lengths.append(t_ep[m])
+                log.end_steps.append(t + 1)
+                log.info_means.append({k: v / t_ep[m] for k, v in sums[m].items()})
+                if on_episode is not None:
+                    on_episode(m, log)
+                episode[m], t_ep[m], ep_return[m], sums[m] = episode[m] + 1, 0, 0.0, {}
+                obs[m] = env.reset()[0]
+        if t >= random_steps and buffers[0].size >= batch_size:
             for _ in range(updates_per_step):
-                batch2 = buffer.sample(batch_size, generator) if second else None
-                agent.update(buffer.sample(batch_size, generator), batch2)
-        if terminated or truncated:
-            log.returns.append(ep_return)
-            log.lengths.append(t_ep)
-            log.end_steps.append(t + 1)
-            log.info_means.append({k: v / t_ep for k, v in sums.items()})
-            if on_episode is not None:
-                on_episode(log)
-            episode, t_ep, ep_return, sums = episode + 1, 0, 0.0, {}
-            obs, _ = env.reset()
+                batch2 = _stacked_sample(buffers, batch_size, generator) if second else None
+                agent.update(_stacked_sample(buffers, batch_size, generator), batch2)
         if on_step is not None:
             on_step(t + 1)
-    return log
+    return logs
+
+
+def _stacked_sample(buffers: list[ReplayBuffer], n: int, generator) -> Transitions:
+    """(M, n, .): n transitions from each member's own buffer."""
+    parts = [b.sample(n, generator) for b in buffers]
+    return Transitions(*(torch.stack(p) for p in zip(*parts)))

@@ -43,6 +43,10 @@ class EnsembleMLP(nn.Module):
         )
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """Inputs (E, B, d) per member or (B, d) shared; several are concatenated."""
+        if len(inputs) > 1 and any(t.dim() == 3 for t in inputs):
+            inputs = tuple(t.unsqueeze(0).expand(self.members, -1, -1) if t.dim() == 2 else t
+                           for t in inputs)
         x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, dim=-1)
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.members, -1, -1)

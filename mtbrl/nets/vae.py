@@ -1,4 +1,4 @@
-"""The conditional VAE of BCQ (the candidate action generator G)."""
+"""The conditional VAE of BCQ (the candidate action generator G), for M members at once."""
 
 from __future__ import annotations
 
@@ -7,24 +7,23 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mtbrl.nets.mlp import MLP
+from mtbrl.nets.ensemble import EnsembleMLP
 
 
 class ConditionalVAE(nn.Module):
     """Encoder (cond, a) -> (mean, log_std in [-4, 15]); decoder (cond, nu) -> max_action * tanh.
 
     `cond` is the state for BCQ and (state, z) for Contextual BCQ (Eq. 19). Sampling draws
-    nu ~ N(0, 1) clipped to [-latent_clip, latent_clip] (0.5 in the reference BCQ).
+    nu ~ N(0, 1) clipped to [-latent_clip, latent_clip] (0.5 in the reference BCQ). Inputs are
+    (M, B, .) for M members (or (B, .), shared by all members).
     """
 
     def __init__(self, cond_dim: int, action_dim: int, latent_dim: int, hidden: Sequence[int],
-                 max_action: float, latent_clip: float = 0.5):
+                 max_action: float, latent_clip: float = 0.5, members: int = 1):
         super().__init__()
-        self.latent_dim = latent_dim
-        self.max_action = max_action
-        self.latent_clip = latent_clip
-        self.encoder = MLP(cond_dim + action_dim, hidden, 2 * latent_dim)
-        self.decoder = MLP(cond_dim + latent_dim, hidden, action_dim)
+        self.latent_dim, self.max_action, self.latent_clip = latent_dim, max_action, latent_clip
+        self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim)
+        self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim)
 
     def encode(self, cond: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.encoder(cond, action).chunk(2, dim=-1)
@@ -33,21 +32,14 @@ class ConditionalVAE(nn.Module):
     def decode(self, cond: torch.Tensor, nu: torch.Tensor) -> torch.Tensor:
         return self.max_action * torch.tanh(self.decoder(cond, nu))
 
-    def sample_latent(self, batch_shape: Sequence[int], like: torch.Tensor,
-                      generator: torch.Generator | None = None) -> torch.Tensor:
-        nu = torch.randn(*batch_shape, self.latent_dim, generator=generator,
-                         dtype=like.dtype, device=like.device)
-        return nu.clamp(-self.latent_clip, self.latent_clip)
-
     def sample(self, cond: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        return self.decode(cond, self.sample_latent(cond.shape[:-1], cond, generator))
+        nu = torch.randn(*cond.shape[:-1], self.latent_dim, generator=generator, dtype=cond.dtype)
+        return self.decode(cond, nu.clamp(-self.latent_clip, self.latent_clip))
 
-    def loss(self, cond: torch.Tensor, action: torch.Tensor, kl_weight: float = 0.5,
-             noise: torch.Tensor | None = None) -> torch.Tensor:
-        """Reconstruction MSE + kl_weight * KL(N(mean, std) || N(0, I)) (reference BCQ, Eq. 19)."""
+    def loss(self, cond: torch.Tensor, action: torch.Tensor, kl_weight: float = 0.5) -> torch.Tensor:
+        """Reconstruction MSE + kl_weight * KL(N(mean, std) || N(0, I)) (reference BCQ, Eq. 19),
+        averaged within each member and summed over members."""
         mean, std = self.encode(cond, action)
-        if noise is None:
-            noise = torch.randn_like(std)
-        recon = self.decode(cond, mean + std * noise)
-        kl = -0.5 * (1 + (std.square()).log() - mean.square() - std.square()).mean()
-        return (recon - action).square().mean() + kl_weight * kl
+        recon = self.decode(cond, mean + std * torch.randn_like(std))
+        kl = -0.5 * (1 + std.square().log() - mean.square() - std.square())
+        return ((recon - action).square().mean(dim=(-2, -1)) + kl_weight * kl.mean(dim=(-2, -1))).sum()

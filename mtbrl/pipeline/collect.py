@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
 import ray
 import torch
 
@@ -26,49 +27,59 @@ def task_file(out_dir: str | Path, task_index: int) -> Path:
     return Path(out_dir) / f"task_{task_index:02d}.parquet"
 
 
-def collect_task(distribution: str, task_index: int, task, cfg: CollectConfig, seed: int,
-                 out_path: str | Path, split: str = "train", report=None) -> dict:
-    """Run SAC on one task; keep the first `cfg.interactions` transitions of its buffer."""
+def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: CollectConfig,
+                  seeds: list[int], out_paths: list[str | Path], split: str = "train",
+                  report=None) -> list[dict]:
+    """Run SAC on each task (as one batched agent when several); keep the first
+    `cfg.interactions` transitions of each task's buffer and write one file per task."""
     start = time.time()
-    seed_everything(seed)
+    seed_everything(seeds[0])
     spec = get_distribution(distribution)
-    env = make_env(distribution, task=task, horizon=cfg.horizon)
-    agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac)
-    buffer = ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim)
-    generator = torch.Generator().manual_seed(seed)
+    envs = [make_env(distribution, task=task, horizon=cfg.horizon) for task in tasks]
+    members = len(tasks)
+    agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members)
+    buffers = [ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim) for _ in tasks]
+    generator = torch.Generator().manual_seed(seeds[0])
 
-    def on_episode(log):
+    def on_episode(m, log):
         if report is not None:
-            report(buffer.size, f"task {task_index}: {log.returns[-1]:.0f}")
+            report(buffers[m].size * members, f"task {task_indices[m]}: {log.returns[-1]:.0f}")
 
-    log = run_sac(env, agent, buffer, cfg.sac_steps, cfg.random_steps, cfg.updates_per_step,
-                  cfg.sac.batch_size, seed=seed, task_index=task_index, on_episode=on_episode,
-                  generator=generator)
-    final = rollout(env, lambda o: agent.act(o, deterministic=True), 1, seed=seed + 10_000)[0]
-    kept = buffer.arrays(cfg.interactions)
-    ends = [i for i, s in enumerate(log.end_steps) if s <= cfg.interactions]
-    meta = {
-        "distribution": distribution, "task_index": task_index, "task": task, "split": split,
-        "seed": seed, "collector": {"algorithm": "sac", **to_dict(cfg)},
-        "episode_returns": [log.returns[i] for i in ends],
-        "episode_info_means": [log.info_means[i] for i in ends],
-        "sac_return_curve": {"env_steps": log.end_steps, "returns": log.returns},
-        "final_return": final, "wall_s": time.time() - start,
-    }
+    logs = run_sac(envs, agent, buffers, cfg.sac_steps, cfg.random_steps, cfg.updates_per_step,
+                   cfg.sac.batch_size, seeds=seeds, task_indices=task_indices,
+                   on_episode=on_episode, generator=generator)
+    wall = (time.time() - start) / members
+    metas = []
+    for m, (i, task, log, path) in enumerate(zip(task_indices, tasks, logs, out_paths)):
+        def policy(o, m=m):
+            return agent.act(np.repeat(np.asarray(o)[None], members, 0), deterministic=True)[m]
+
+        final = rollout(envs[m], policy, 1, seed=seeds[m] + 10_000)[0]
+        ends = [e for e, s in enumerate(log.end_steps) if s <= cfg.interactions]
+        meta = {
+            "distribution": distribution, "task_index": i, "task": task, "split": split,
+            "seed": seeds[m], "collector": {"algorithm": "sac", "batched_with": task_indices,
+                                            **to_dict(cfg)},
+            "episode_returns": [log.returns[e] for e in ends],
+            "episode_info_means": [log.info_means[e] for e in ends],
+            "sac_return_curve": {"env_steps": log.end_steps, "returns": log.returns},
+            "final_return": final, "wall_s": wall,
+        }
+        metas.append(write_task_batch(path, buffers[m].arrays(cfg.interactions), meta))
     if report is not None:
-        report(cfg.sac_steps, f"task {task_index}: final {final:.0f}", force=True)
-    return write_task_batch(out_path, kept, meta)
+        report(cfg.sac_steps * members, f"tasks {task_indices}: done", force=True)
+    return metas
 
 
 @ray.remote(num_cpus=1)
-def _collect_remote(distribution, task_index, task, cfg, seed, out_path, board):
+def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401  (registers the environments in this worker)
 
-    meta = collect_task(distribution, task_index, task, cfg, seed, out_path,
-                        report=Reporter(board, task_index))
-    return {k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
-                                 "n_transitions")}
+    metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths,
+                          report=Reporter(board, tuple(task_indices)))
+    return [{k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
+                                  "n_transitions")} for meta in metas]
 
 
 def task_seed(data_seed: int, task_index: int) -> int:
@@ -107,20 +118,26 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
             todo.append(i)
     if todo:
         board = ProgressBoard.remote()
-        refs = [_collect_remote.remote(cfg.distribution, i, tasks[i], cfg.collect,
-                                       task_seed(cfg.data_seed, i), str(task_file(out_dir, i)), board)
-                for i in todo]
+        size = max(1, cfg.collect.tasks_per_worker)
+        groups = [todo[g:g + size] for g in range(0, len(todo), size)]
+        refs = [_collect_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
+                                       cfg.collect, [task_seed(cfg.data_seed, i) for i in group],
+                                       [str(task_file(out_dir, i)) for i in group], board)
+                for group in groups]
 
-        def line(key, result):
-            returns = result["episode_returns"]
-            first = f"{returns[0]:.0f}" if returns else "n/a"
-            return (f"  task {key}: final return {result['final_return']:.1f} "
-                    f"(first episode {first}, {len(returns)} episodes, {result['wall_s']:.0f} s)")
+        def line(key, results):
+            lines = []
+            for r in results:
+                returns = r["episode_returns"]
+                first = f"{returns[0]:.0f}" if returns else "n/a"
+                lines.append(f"  task {r['task_index']}: final return {r['final_return']:.1f} "
+                             f"(first episode {first}, {len(returns)} episodes)")
+            return "\n".join(lines)
 
         results = wait_with_progress(refs, board, total=len(todo) * cfg.collect.sac_steps,
                                      desc=f"collect {cfg.distribution}", unit="step",
-                                     on_result=line, keys=todo, show=show)
-        summaries.update({r["task_index"]: r for r in results})
+                                     on_result=line, keys=[tuple(g) for g in groups], show=show)
+        summaries.update({r["task_index"]: r for group in results for r in group})
     ordered = [summaries[i] for i in range(len(tasks))]
     if show:
         finals = [s["final_return"] for s in ordered]

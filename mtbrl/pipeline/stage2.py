@@ -10,6 +10,9 @@ import ray
 import torch
 
 from mtbrl.algos.bcq import BCQ
+from mtbrl.algos.contextual_bcq import ContextualBCQ
+from mtbrl.algos.pearl import BatchPEARL
+from mtbrl.algos.single_task import SingleTaskBCQ
 from mtbrl.algos.distill import VARIANTS, MBMLDistill, TeacherStack
 from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
 from mtbrl.algos.evaluate import evaluate_task
@@ -17,6 +20,7 @@ from mtbrl.algos.policy import Students
 from mtbrl.config import ExperimentConfig
 from mtbrl.data import MultiTaskBatch, TaskBatch
 from mtbrl.envs import get_distribution, make_env, task_set
+from mtbrl.errors import ConfigError
 from mtbrl.pipeline.artifacts import ArtifactStore
 from mtbrl.pipeline.collect import task_file
 from mtbrl.pipeline.runtime import set_torch_threads
@@ -67,7 +71,19 @@ def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Pat
                             phi=cfg.teachers.bcq.phi)
         return MBMLDistill(students, teachers, batches, cfg.distill, cfg.method,
                            relabeller=relabeller, **common)
-    raise NotImplementedError(f"method {cfg.method!r} is built elsewhere")
+    if cfg.method == "contextual_bcq":
+        return ContextualBCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq,
+                             cfg.contextual_bcq, cfg.distill.latent_dim, cfg.distill.encoder_hidden,
+                             batches, **common)
+    if cfg.method == "pearl":
+        return BatchPEARL(spec.obs_dim, spec.act_dim, spec.max_action, cfg.pearl,
+                          cfg.distill.encoder_hidden, batches, lr=cfg.distill.lr, **common)
+    if cfg.method == "single_task_bcq":
+        index = cfg.stage2.single_task_index
+        if not 0 <= index < len(keys):
+            raise ConfigError(f"stage2.single_task_index must be in 0..{len(keys) - 1}, got {index}")
+        return SingleTaskBCQ(load_bcq(store, keys[index]["bcq"], cfg))
+    raise ConfigError(f"unknown method {cfg.method!r}")
 
 
 def evaluation_tasks(cfg: ExperimentConfig) -> list:

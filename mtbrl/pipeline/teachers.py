@@ -19,7 +19,7 @@ from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
 from mtbrl.algos.online import rollout
 from mtbrl.config import ExperimentConfig, TeachersConfig, to_dict
-from mtbrl.data import TaskBatch, read_metadata
+from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
 from mtbrl.pipeline.collect import task_file, task_seed, train_tasks
@@ -32,17 +32,18 @@ COMPONENTS = ("bcq", "reward_ensemble", "next_state_ensemble")
 
 
 class BatchTrainer:
-    """Adapts an agent with `update(batch)` to the resumable loop: samples its own mini-batches."""
+    """Adapts a (batched) agent with `update(batch)` to the resumable loop: member m samples
+    mini-batches from task batch m only."""
 
-    def __init__(self, agent, batch: TaskBatch, batch_size: int):
-        self.agent, self.batch, self.batch_size = agent, batch, batch_size
+    def __init__(self, agent, batches: MultiTaskBatch, batch_size: int):
+        self.agent, self.batches, self.batch_size = agent, batches, batch_size
 
     @property
     def steps(self) -> int:
         return self.agent.steps
 
     def update(self, generator: torch.Generator) -> dict[str, float]:
-        return self.agent.update(self.batch.sample(self.batch_size, generator))
+        return self.agent.update(self.batches.sample(self.batch_size, generator))
 
     def state_dict(self) -> dict:
         return self.agent.state_dict()
@@ -100,77 +101,138 @@ def train_task_teachers(distribution: str, task_index: int, task, data_path: str
                         cfg: TeachersConfig, seed: int, root: str | Path, evaluate: bool = False,
                         horizon: int | None = None, report=None) -> dict:
     """Train (or find) every component of one task; returns keys, what was trained, timings."""
+    return train_teachers(distribution, [task_index], [task], [data_path], cfg, [seed], root,
+                          evaluate, horizon, report)[0]
+
+
+def train_teachers(distribution: str, task_indices: list[int], tasks: list,
+                   data_paths: list[str | Path], cfg: TeachersConfig, seeds: list[int],
+                   root: str | Path, evaluate: bool = False, horizon: int | None = None,
+                   report=None) -> list[dict]:
+    """Every component of each task: the missing BCQ teachers of the group trained together as
+    one batched model, the ensembles one task after the other."""
     store = ArtifactStore(root)
-    batch = TaskBatch.load(data_path, distribution)
     spec = get_distribution(distribution)
-    keys = component_keys(cfg, batch.fingerprint, seed, distribution)
-    summary = {"task_index": task_index, "keys": keys, "trained": [], "cached": [],
-               "resumed_from_step": {}, "wall_s": {}}
-    steps_of = {"bcq": cfg.bcq.steps, "reward_ensemble": cfg.reward_ensemble.steps,
-                "next_state_ensemble": cfg.next_state_ensemble.steps}
-    done_before = 0
-    for name, key in keys.items():
-        if store.exists(name, key):
-            summary["cached"].append(name)
-            summary["wall_s"][name] = store.meta(name, key).get("wall_s", 0.0)
-            done_before += steps_of[name]
-            continue
+    batches = [TaskBatch.load(p, distribution) for p in data_paths]
+    keys = [component_keys(cfg, b.fingerprint, s, distribution) for b, s in zip(batches, seeds)]
+    summaries = [{"task_index": i, "keys": k, "trained": [], "cached": [], "resumed_from_step": {},
+                  "wall_s": {}} for i, k in zip(task_indices, keys)]
+    progress = _Progress(report)
+    missing = [m for m, k in enumerate(keys) if not store.exists("bcq", k["bcq"])]
+    for m, k in enumerate(keys):
+        if m not in missing:
+            summaries[m]["cached"].append("bcq")
+            summaries[m]["wall_s"]["bcq"] = store.meta("bcq", k["bcq"]).get("wall_s", 0.0)
+    if missing:
         start = time.time()
-        seed_everything(seed)
-        generator = torch.Generator().manual_seed(seed)
-        progress = None if report is None else (lambda s, base=done_before: report(base + s))
-        if name == "bcq":
-            agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
-            trainer = BatchTrainer(agent, batch, cfg.bcq.batch_size)
-            on_step = _best_by_return(agent, cfg, distribution, task, horizon, seed) \
-                if cfg.bcq.select_best_by_online_return else None
-            result = run_resumable(trainer, cfg.bcq.steps, store.checkpoint(name, key),
-                                   cfg.checkpoint_every, generator, progress, on_step)
-            state = result["extra"].get("best_state") or agent.state_dict()
-        else:
+        seed_everything(seeds[missing[0]])
+        generator = torch.Generator().manual_seed(seeds[missing[0]])
+        agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq, members=len(missing))
+        trainer = BatchTrainer(agent, MultiTaskBatch([batches[m] for m in missing]), cfg.bcq.batch_size)
+        on_step = _best_by_return(agent, cfg, distribution, [tasks[m] for m in missing], horizon,
+                                  seeds[missing[0]]) if cfg.bcq.select_best_by_online_return else None
+        group_key = artifact_key(component="bcq_group", members=[keys[m]["bcq"] for m in missing])
+        result = run_resumable(trainer, cfg.bcq.steps, store.checkpoint("bcq_group", group_key),
+                               cfg.checkpoint_every, generator,
+                               progress.stage(len(missing)), on_step)
+        wall = (time.time() - start) / len(missing)
+        for j, m in enumerate(missing):
+            best = result["extra"].get("best_state", {}).get(j)
+            _save(store, "bcq", keys[m]["bcq"], best or agent.member_state(j), cfg, distribution,
+                  task_indices[m], tasks[m], seeds[m], batches[m], result, wall,
+                  best_return=result["extra"].get("best_return", {}).get(j),
+                  batched_with=[task_indices[i] for i in missing])
+            _done(summaries[m], "bcq", result, wall)
+        store.checkpoint("bcq_group", group_key).unlink(missing_ok=True)
+    for m, k in enumerate(keys):
+        for name in (n for n in ("reward_ensemble", "next_state_ensemble") if n in k):
+            if store.exists(name, k[name]):
+                summaries[m]["cached"].append(name)
+                summaries[m]["wall_s"][name] = store.meta(name, k[name]).get("wall_s", 0.0)
+                continue
+            start = time.time()
+            seed_everything(seeds[m])
+            generator = torch.Generator().manual_seed(seeds[m])
             target = "reward" if name == "reward_ensemble" else "next_state"
             model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg, name))
-            trainer = EnsembleTrainer(model, batch)
-            result = run_resumable(trainer, steps_of[name], store.checkpoint(name, key),
-                                   cfg.checkpoint_every, generator, progress)
-            state = model.state_dict()
-        wall = time.time() - start
-        store.save(name, key, state, {
-            "distribution": distribution, "task_index": task_index, "task": task, "seed": seed,
-            "data_fingerprint": batch.fingerprint, "config": to_dict(getattr(cfg, name)),
-            "steps": steps_of[name], "history": result["history"], "wall_s": wall,
-            "resumed_from_step": result["resumed_from_step"],
-            "best_online_return": result["extra"].get("best_return")})
-        summary["trained"].append(name)
-        summary["resumed_from_step"][name] = result["resumed_from_step"]
-        summary["wall_s"][name] = wall
-        done_before += steps_of[name]
-    if report is not None:
-        report(done_before, force=True)
+            result = run_resumable(EnsembleTrainer(model, batches[m]), getattr(cfg, name).steps,
+                                   store.checkpoint(name, k[name]), cfg.checkpoint_every, generator,
+                                   progress.stage(1))
+            wall = time.time() - start
+            _save(store, name, k[name], model.state_dict(), cfg, distribution, task_indices[m],
+                  tasks[m], seeds[m], batches[m], result, wall)
+            _done(summaries[m], name, result, wall)
+    progress.finish()
     if evaluate:
-        agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
-        agent.load_state_dict(store.load("bcq", keys["bcq"])[0])
-        summary["bcq_return"] = evaluate_bcq(agent, distribution, task, cfg.bcq.eval_episodes,
-                                             horizon, seed + 20_000)
-    return summary
+        for m, k in enumerate(keys):
+            agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
+            agent.load_state_dict(store.load("bcq", k["bcq"])[0])
+            summaries[m]["bcq_return"] = evaluate_bcq(agent, distribution, tasks[m],
+                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000)
+    return summaries
 
 
-def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, task, horizon, seed):
-    """USES THE ENVIRONMENT during batch training (the official code's model selection)."""
+class _Progress:
+    """Sums the steps of the successive trainings of one Ray task into one counter."""
+
+    def __init__(self, report):
+        self.report, self.base, self.last = report, 0, 0
+
+    def stage(self, weight: int):
+        self.base += self.last
+        self.last = 0
+
+        def push(step: int) -> None:
+            self.last = step * weight
+            if self.report is not None:
+                self.report(self.base + self.last)
+
+        return push
+
+    def finish(self) -> None:
+        if self.report is not None:
+            self.report(self.base + self.last, force=True)
+
+
+def _save(store, name, key, state, cfg, distribution, task_index, task, seed, batch, result, wall,
+          **extra) -> None:
+    store.save(name, key, state, {
+        "distribution": distribution, "task_index": task_index, "task": task, "seed": seed,
+        "data_fingerprint": batch.fingerprint, "config": to_dict(getattr(cfg, name)),
+        "steps": getattr(cfg, name).steps, "history": result["history"], "wall_s": wall,
+        "resumed_from_step": result["resumed_from_step"], **extra})
+
+
+def _done(summary: dict, name: str, result: dict, wall: float) -> None:
+    summary["trained"].append(name)
+    summary["resumed_from_step"][name] = result["resumed_from_step"]
+    summary["wall_s"][name] = wall
+
+
+def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed):
+    """USES THE ENVIRONMENT during batch training (the official code's model selection):
+    keeps, per member, the state with the best online return on its own task."""
 
     def on_step(step: int, extra: dict) -> None:
-        if step % cfg.bcq.eval_every == 0 or step == cfg.bcq.steps:
-            ret = evaluate_bcq(agent, distribution, task, cfg.bcq.eval_episodes, horizon, seed)
-            if ret > extra.get("best_return", float("-inf")):
-                extra["best_return"], extra["best_state"] = ret, copy.deepcopy(agent.state_dict())
+        if step % cfg.bcq.eval_every and step != cfg.bcq.steps:
+            return
+        best_return, best_state = extra.setdefault("best_return", {}), extra.setdefault("best_state", {})
+        for j, task in enumerate(tasks):
+            lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
+                       agent.actor.max_action, cfg.bcq)
+            lone.load_state_dict(agent.member_state(j))
+            ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed)
+            if ret > best_return.get(j, float("-inf")):
+                best_return[j], best_state[j] = ret, copy.deepcopy(agent.member_state(j))
 
     return on_step
 
 
 @ray.remote(num_cpus=1)
-def _teachers_remote(*args, board=None, **kwargs):
+def _teachers_remote(distribution, task_indices, *args, board=None, **kwargs):
     set_torch_threads()
-    return train_task_teachers(*args, report=Reporter(board, args[1]), **kwargs)
+    return train_teachers(distribution, task_indices, *args,
+                          report=Reporter(board, tuple(task_indices)), **kwargs)
 
 
 def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
@@ -194,20 +256,27 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
         else:
             todo.append(i)
     board = ProgressBoard.remote() if todo else None
-    refs = [_teachers_remote.remote(cfg.distribution, i, tasks[i], str(task_file(data_dir, i)),
-                                    teachers, task_seed(cfg.data_seed, i), str(Path(root).absolute()),
-                                    evaluate=evaluate, horizon=cfg.evaluation.horizon, board=board)
-            for i in todo]
+    size = max(1, teachers.tasks_per_worker)
+    groups = [todo[g:g + size] for g in range(0, len(todo), size)]
+    refs = [_teachers_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
+                                    [str(task_file(data_dir, i)) for i in group], teachers,
+                                    [task_seed(cfg.data_seed, i) for i in group],
+                                    str(Path(root).absolute()), evaluate=evaluate,
+                                    horizon=cfg.evaluation.horizon, board=board)
+            for group in groups]
 
-    def line(key, s):
-        trained = ", ".join(s["trained"]) or "nothing (all cached)"
-        ret = f"; BCQ return {s['bcq_return']:.1f}" if "bcq_return" in s else ""
-        return f"  task {key}: trained {trained}{ret}"
+    def line(key, group):
+        out = []
+        for s in group:
+            trained = ", ".join(s["trained"]) or "nothing (all cached)"
+            ret = f"; BCQ return {s['bcq_return']:.1f}" if "bcq_return" in s else ""
+            out.append(f"  task {s['task_index']}: trained {trained}{ret}")
+        return "\n".join(out)
 
     done = wait_with_progress(refs, board, total=len(todo) * per_task,
                               desc=f"teachers {cfg.distribution}", unit="step", on_result=line,
-                              keys=todo, show=show and bool(todo))
-    by_task = {**cached, **dict(zip(todo, done))}
+                              keys=[tuple(g) for g in groups], show=show and bool(todo))
+    by_task = {**cached, **{s["task_index"]: s for group in done for s in group}}
     results = [by_task[i] for i in range(len(tasks))]
     if show:
         trained = sum(len(s["trained"]) for s in results)

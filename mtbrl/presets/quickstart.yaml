@@ -2,9 +2,10 @@
 # Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:
-    interactions: 20000
-    sac_steps: 20000
+    interactions: 30000
+    sac_steps: 30000
     random_steps: 2000
+    tasks_per_worker: 5  # 5 SACs batched into one model per Ray task: 3x faster here
     sac: {policy_hidden: [64, 64], q_hidden: [64, 64], batch_size: 128, lr: 1.0e-3}
   teachers:
     checkpoint_every: 2000
@@ -12,7 +13,7 @@ defaults:
       actor_hidden: [64, 64]
       critic_hidden: [64, 64]
       vae_hidden: [128, 128]
-      steps: 6000
+      steps: 8000
       eval_every: 2000
     reward_ensemble: {members: 20, hidden: [128], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}

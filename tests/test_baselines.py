@@ -1,0 +1,152 @@
+"""Contract tests of the stage-2 methods on tiny data: updates run, losses fall on a fixed
+batch, save -> load is identical, and gradients reach exactly the networks they should."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mtbrl.algos.contextual_bcq import ContextualBCQ
+from mtbrl.algos.distill import MBMLDistill, TeacherStack
+from mtbrl.algos.bcq import BCQ
+from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
+from mtbrl.algos.pearl import BatchPEARL
+from mtbrl.algos.policy import Students
+from mtbrl.config import (BCQConfig, ContextualBCQConfig, DistillConfig, EnsembleConfig,
+                          PEARLConfig)
+from mtbrl.data import MultiTaskBatch, TaskBatch
+
+OBS, ACT, K = 4, 2, 3
+
+
+def tiny_batches(n=64, seed=0) -> MultiTaskBatch:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(K):
+        obs = rng.normal(size=(n, OBS)).astype(np.float32)
+        act = rng.uniform(-1, 1, (n, ACT)).astype(np.float32)
+        rew = (obs[:, 0] * (k + 1) - act[:, 0]).astype(np.float32)
+        out.append(TaskBatch(obs, act, rew, obs + 0.1 * rng.normal(size=obs.shape), np.zeros(n)))
+    return MultiTaskBatch(out)
+
+
+class Fixed:
+    """Make every draw of a method repeat: its generators are reset before each step."""
+
+    def __init__(self, algo):
+        self.algo = algo
+        self.states = [g.get_state() for g in algo.generators]
+
+    def step(self):
+        for g, s in zip(self.algo.generators, self.states):
+            g.set_state(s)
+        torch.manual_seed(0)
+        return self.algo.train_step()
+
+
+def distill(variant="full", **cfg_kw):
+    torch.manual_seed(0)
+    batches = tiny_batches()
+    teachers = [BCQ(OBS, ACT, 1.0, BCQConfig(actor_hidden=(16,), critic_hidden=(16,),
+                                             vae_hidden=(16,))) for _ in range(K)]
+    ensembles = [PredictionEnsemble(OBS, ACT, "reward", EnsembleConfig(members=3, hidden=(8,)))
+                 for _ in range(K)]
+    cfg = DistillConfig(latent_dim=3, encoder_hidden=(16,), q_hidden=(32,), g_hidden=(32,),
+                        xi_hidden=(32,), batch_size=32, context_size=8, full_context_size=16,
+                        nr_contexts=3, reward_threshold=10.0, lr=1e-3, **cfg_kw)
+    students = Students(OBS, ACT, 1.0, cfg)
+    return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, list(range(K)), K,
+                       seed=0, relabeller=Relabeller(ensembles))
+
+
+def contextual():
+    cfg = ContextualBCQConfig(critic_hidden=(32,), vae_hidden=(32,), actor_hidden=(32,),
+                              context_size=16)
+    return ContextualBCQ(OBS, ACT, 1.0, BCQConfig(batch_size=32, lr=1e-3), cfg, 3, (16,),
+                         tiny_batches(), list(range(K)), K, seed=0)
+
+
+def pearl():
+    return BatchPEARL(OBS, ACT, 1.0, PEARLConfig(latent_dim=3, hidden=(32,), context_size=16,
+                                                   batch_size=32), (16,), tiny_batches(),
+                      list(range(K)), K, seed=0, lr=1e-3)
+
+
+METHODS = {"full": lambda: distill("full"), "no_relabelling": lambda: distill("no_relabelling"),
+           "no_triplet": lambda: distill("no_triplet"), "neither": lambda: distill("neither"),
+           "contextual_bcq": contextual, "pearl": pearl}
+FALLING = {"full": "loss", "no_relabelling": "q_loss", "no_triplet": "loss", "neither": "loss",
+           "contextual_bcq": "critic_loss", "pearl": "critic_loss"}
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_update_runs_and_loss_falls_on_a_fixed_batch(method):
+    fixed = Fixed(METHODS[method]())
+    first = fixed.step()
+    assert all(np.isfinite(v) for v in first.values())
+    for _ in range(150):
+        last = fixed.step()
+    key = FALLING[method]
+    assert last[key] < 0.7 * first[key], (first[key], last[key])
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_save_load_is_identical(method, tmp_path):
+    algo = METHODS[method]()
+    for _ in range(3):
+        algo.train_step()
+    torch.save(algo.state_dict(), tmp_path / "state.pt")
+    clone = METHODS[method]()
+    clone.load_state_dict(torch.load(tmp_path / "state.pt", weights_only=False))
+    torch.manual_seed(1)
+    a = algo.train_step()
+    torch.manual_seed(1)
+    b = clone.train_step()
+    assert a == b
+    for p, q in zip(algo.model.parameters(), clone.model.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    obs = np.zeros(OBS, np.float32)
+    z = torch.zeros(algo.policy().infer(torch.zeros(0, 0)).mean.shape[-1])
+    torch.manual_seed(2)
+    act_a = algo.policy().act(obs, z)
+    torch.manual_seed(2)
+    act_b = clone.policy().act(obs, z)
+    np.testing.assert_array_equal(act_a, act_b)
+
+
+def test_contextual_bcq_encoder_learns_from_the_td_loss():
+    algo = contextual()
+    bcq = algo.bcq
+    obs, act, rew, nxt, term = algo._sample(8)
+    context = torch.cat(algo._sample(16)[:4], -1)
+    z = algo.encoder(context).mean[:, None].expand(K, 8, -1)
+    flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
+    loss = bcq.critic_loss(flat(torch.cat([obs, z], -1)), flat(act), flat(rew),
+                           flat(torch.cat([nxt, z.detach()], -1)), flat(term))
+    grads = torch.autograd.grad(loss, list(algo.encoder.parameters()), allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_full_model_g_and_xi_do_not_push_gradients_into_z():
+    algo = distill("full")
+    students = algo.students
+    z = torch.randn(K, 3, requires_grad=True)
+    obs = torch.randn(K, 16, OBS)
+    zz = z[:, None].expand(K, 16, -1)
+    nu = torch.randn(K, 16, 2 * ACT)
+    g_out = students.generate(obs, nu, zz.detach())
+    xi_out = students.perturbation(obs, torch.randn(K, 16, ACT), zz.detach())
+    (g_out.sum() + xi_out.sum()).backward()
+    assert z.grad is None  # Eq. 15-16: stop-gradient on z
+    students.q(obs, torch.randn(K, 16, ACT), zz).sum().backward()
+    assert z.grad is not None and z.grad.abs().sum() > 0  # Eq. 14: Q_D trains the encoder
+    # and in the real losses of a step: L_G and L_xi give the encoder no gradient, L_Q does
+    posterior, _, _ = algo._relabelled_context()
+    losses = algo._distillation_losses(posterior)
+    params = list(students.encoder.parameters())
+    gx = torch.autograd.grad((losses["g"] + losses["xi"]).sum(), params, retain_graph=True,
+                             allow_unused=True)
+    assert all(g is None or torch.all(g == 0) for g in gx)
+    gq = torch.autograd.grad(losses["q"].sum(), params, allow_unused=True)
+    assert any(g is not None and g.abs().sum() > 0 for g in gq)

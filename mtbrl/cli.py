@@ -9,7 +9,7 @@ from pathlib import Path
 
 from mtbrl.errors import MtbrlError
 
-DEFAULT_ROOT = "runs"
+DEFAULT_ROOT = "."
 
 
 def _root(args) -> Path:
@@ -93,6 +93,46 @@ def cmd_distill(args) -> None:
               f"{run_dir / 'metrics.parquet'}")
 
 
+def cmd_transfer(args) -> None:
+    from mtbrl.pipeline import results
+    from mtbrl.pipeline.stages import ensure_stages
+    from mtbrl.pipeline.train_job import load_policy, run_stage2
+    from mtbrl.pipeline.transfer_job import run_transfer
+
+    cfg = _stage_config(args)
+    root = _root(args)
+    stages = ensure_stages(cfg, root, address=args.address)
+    run_dir = run_dir_for(root, cfg)
+    run_stage2(cfg, root, run_dir, stages, in_process=True)  # the policy to transfer (resumes/reuses)
+    ident = results.identity(cfg, "manual", run_dir.name + "-transfer")
+    rows = run_transfer(cfg, load_policy(run_dir), run_dir / "transfer.parquet", ident,
+                        address=args.address)
+    last = max(r["env_steps"] for r in rows)
+    for method in cfg.transfer.methods:
+        final = [r["return"] for r in rows if r["method"] == method and r["env_steps"] == last]
+        print(f"transfer {method}: mean return {sum(final) / len(final):.1f} after {last} env steps "
+              f"over {len(final)} test tasks")
+    print(f"learning curves in {run_dir / 'transfer.parquet'}")
+
+
+def cmd_sweep(args) -> None:
+    from mtbrl.pipeline.sweep import run_sweep
+
+    run_sweep(args.file, _root(args), resume=args.resume, address=args.address, storage=args.storage)
+
+
+def cmd_resume(args) -> None:
+    from mtbrl.pipeline.sweep import resume_sweep
+
+    resume_sweep(args.dir, address=args.address)
+
+
+def cmd_status(args) -> None:
+    from mtbrl.pipeline.status import print_status
+
+    print_status(args.dir, top=args.top)
+
+
 def _add_stage_args(p: argparse.ArgumentParser, method: bool = False) -> None:
     p.add_argument("--distribution", "-d", default="HalfCheetahVel")
     p.add_argument("--preset", "-p", default="quickstart", choices=["tiny", "quickstart", "paper"])
@@ -100,7 +140,7 @@ def _add_stage_args(p: argparse.ArgumentParser, method: bool = False) -> None:
     p.add_argument("--data-seed", type=int, default=0, help="seed of stages 0-1")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a config value, e.g. --set distill.margin=4.0")
-    p.add_argument("--root", help="workspace folder (default $MTBRL_HOME or ./runs)")
+    p.add_argument("--root", help="workspace folder (default $MTBRL_HOME or .)")
     p.add_argument("--address", help="Ray cluster address (default $RAY_ADDRESS, else a local cluster)")
     if method:
         from mtbrl.config import METHODS
@@ -126,6 +166,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="Train workers (default: the preset's stage2.num_workers)")
     p.add_argument("--in-process", action="store_true", help="one worker, without a Ray Train job")
     p.set_defaults(func=cmd_distill)
+    p = sub.add_parser("transfer", help="SAC on unseen tasks initialised by the multi-task policy "
+                                        "(Alg. 8-9) vs SAC from scratch and the SAC variant")
+    _add_stage_args(p, method=True)
+    p.set_defaults(func=cmd_transfer)
+    p = sub.add_parser("sweep", help="run an experiment of the paper from a tune_configs/*.yaml file")
+    p.add_argument("file")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    p.add_argument("--root", help="workspace folder (default $MTBRL_HOME or .)")
+    p.add_argument("--address", help="Ray cluster address (default $RAY_ADDRESS, else a local cluster)")
+    p.add_argument("--storage", help="Tune storage: an absolute path or a URI (s3://, file://)")
+    p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("resume", help="continue the sweep whose results folder is DIR")
+    p.add_argument("dir")
+    p.add_argument("--address")
+    p.set_defaults(func=cmd_resume)
+    p = sub.add_parser("status", help="trial counts by state and the best trials of a sweep")
+    p.add_argument("dir")
+    p.add_argument("--top", type=int, default=5)
+    p.set_defaults(func=cmd_status)
     return parser
 
 

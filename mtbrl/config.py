@@ -213,7 +213,7 @@ class ExperimentConfig:
         data = to_dict(self)
         for key, value in overrides.items():
             _set_dotted(data, key, value, where)
-        return validate(from_dict(ExperimentConfig, data, where))
+        return validate(from_dict(ExperimentConfig, data, where), where)
 
     def section_hash(self, *sections: str) -> str:
         """A short content hash of the named sections (the artifact cache key material)."""

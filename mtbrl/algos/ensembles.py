@@ -140,7 +140,11 @@ class Relabeller(nn.Module):
 
 
 class _Stacked(nn.Module):
-    """K ensembles of E members with their own normalisers, evaluated as K*E members."""
+    """K frozen ensembles of E members with their own normalisers, evaluated together.
+
+    The first layer reads each ensemble's normalised input once: one (K, M, in) x (K, in, E*H)
+    bmm instead of copying the input E times; a width-1 output layer is a multiply-and-sum.
+    """
 
     def __init__(self, ensembles: list[PredictionEnsemble]):
         super().__init__()
@@ -148,18 +152,36 @@ class _Stacked(nn.Module):
 
         self.k, self.e = len(ensembles), ensembles[0].cfg.members
         self.target = ensembles[0].target
-        self.net = concat_ensembles([m.net for m in ensembles]).requires_grad_(False)
+        net = concat_ensembles([m.net for m in ensembles]).requires_grad_(False)
+        first, self.rest = net.layers[0], net.layers[1:]
+        k, e, (in_dim, hidden) = self.k, self.e, first.weight.shape[1:]
+        self.register_buffer("w0", first.weight.detach().view(k, e, in_dim, hidden)
+                             .permute(0, 2, 1, 3).reshape(k, in_dim, e * hidden).contiguous())
+        self.register_buffer("b0", first.bias.detach().view(k, 1, e * hidden).contiguous())
         for name in ("x_norm", "y_norm"):
             for stat in ("mean", "std"):
                 self.register_buffer(f"{name}_{stat}", torch.stack(
                     [getattr(getattr(m, name), stat) for m in ensembles])[:, None, None])
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor):
+        k, e = self.k, self.e
         x = torch.cat([obs, action], dim=-1)  # (M, in)
         x = (x.unsqueeze(0) - self.x_norm_mean[:, 0]) / self.x_norm_std[:, 0]  # (K, M, in)
-        y = self.net(x.repeat_interleave(self.e, dim=0))  # (K*E, M, out)
-        y = y.reshape(self.k, self.e, *y.shape[1:]) * self.y_norm_std + self.y_norm_mean
+        h = torch.baddbmm(self.b0, x, self.w0).relu_()  # (K, M, E*H)
+        m = x.shape[1]
+        h = h.view(k, m, e, -1)
+        last = self.rest[-1]
+        if len(self.rest) == 1 and last.weight.shape[-1] == 1:  # (s, a) -> H -> 1: no relayout
+            w = last.weight.view(k, 1, e, -1)
+            y = (h * w).sum(-1) + last.bias.view(k, 1, e)  # (K, M, E)
+            y = y.permute(0, 2, 1).unsqueeze(-1)  # (K, E, M, 1)
+        else:
+            h = h.permute(0, 2, 1, 3).reshape(k * e, m, -1)
+            for layer in self.rest[:-1]:
+                h = layer(h).relu_()
+            y = last(h).view(k, e, m, -1)
+        y = y * self.y_norm_std + self.y_norm_mean
         if self.target == "next_state":
             y = obs + y
-        std = y.std(1, unbiased=False) if self.e > 1 else torch.zeros_like(y[:, 0])
+        std = y.std(1, unbiased=False) if e > 1 else torch.zeros_like(y[:, 0])
         return y.mean(1), std

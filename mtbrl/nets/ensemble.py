@@ -51,7 +51,7 @@ class EnsembleMLP(nn.Module):
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.members, -1, -1)
         for layer in self.layers[:-1]:
-            x = torch.relu(layer(x))
+            x = layer(x).relu_()  # in place: an affine map's backward does not need its output
         return self.layers[-1](x)
 
     @classmethod

@@ -31,7 +31,7 @@ class MLP(nn.Module):
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, dim=-1)
         for layer in self.layers[:-1]:
-            x = torch.relu(layer(x))
+            x = layer(x).relu_()  # in place: an affine map's backward does not need its output
         return self.layers[-1](x)
 
 

@@ -53,7 +53,11 @@ def wait_with_progress(refs: Sequence, board, total: int, desc: str, unit: str,
                 line = on_result(key, results[key])
                 if line:
                     bar.write(line)
-            state = ray.get(board.read.remote()) if board is not None else {}
+            if board is None:  # no counters: one step per finished ref
+                bar.n = len(results)
+                bar.refresh()
+                continue
+            state = ray.get(board.read.remote())
             bar.n = min(total, sum(done for done, _ in state.values()))
             infos = [info for _, info in state.values() if info]
             if infos:

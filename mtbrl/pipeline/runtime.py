@@ -46,10 +46,28 @@ def assigned_cpus(default: int = 1) -> int:
 
 
 def set_torch_threads(default: int = 1) -> int:
-    """torch threads = the CPUs Ray assigned (never through OMP_NUM_THREADS)."""
+    """torch threads = the CPUs Ray assigned (never through OMP_NUM_THREADS); also keeps freed
+    large buffers in the heap (see `keep_freed_memory`)."""
     n = assigned_cpus(default)
     torch.set_num_threads(n)
+    keep_freed_memory()
     return n
+
+
+def keep_freed_memory() -> bool:
+    """glibc returns every freed block above 32 MiB to the kernel, so each training step that
+    allocates a large activation pays first-touch page faults again (measured here: 23 ms to
+    allocate and fill 64 MB, 5 ms to refill one). Raising the mmap and trim thresholds keeps
+    such blocks for reuse. No effect (False) where the C library is not glibc."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        return bool(libc.mallopt(m_mmap_threshold, 1 << 30) and libc.mallopt(m_trim_threshold, 1 << 30))
+    except (OSError, AttributeError):
+        return False
 
 
 def seed_everything(seed: int) -> None:

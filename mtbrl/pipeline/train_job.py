@@ -26,6 +26,7 @@ from mtbrl.pipeline.runtime import set_torch_threads
 from mtbrl.pipeline.stage2 import build_algorithm, evaluate_policy, evaluation_tasks, split_tasks
 
 STATE_FILE = "state.pt"
+POLICY_FILE = "policy.pt"
 
 
 class LocalSession:
@@ -41,7 +42,7 @@ class LocalSession:
         done = sorted(self.dir.glob("epoch_*")) if self.dir.exists() else []
         yield done[-1] if done else None
 
-    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
+    def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list | None = None) -> None:
         if checkpoint_dir is None:
             return
         target = self.dir / f"epoch_{metrics['epoch']:05d}"
@@ -73,7 +74,7 @@ class TrainSession:
             with ckpt.as_directory() as d:
                 yield Path(d)
 
-    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
+    def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list | None = None) -> None:
         ckpt = None if checkpoint_dir is None else self.train.Checkpoint.from_directory(checkpoint_dir)
         self.train.report(metrics, checkpoint=ckpt)
 
@@ -128,14 +129,22 @@ def stage2_loop(config: dict, session) -> None:
         if evaluations:
             report["mean_return"] = sum(e.reported_return for *_, e in evaluations) / len(evaluations)
         if rank == 0:
-            results.upsert(table, results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
-                                                      cfg.evaluation.split))
+            rows = results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
+                                      cfg.evaluation.split)
+            results.upsert(table, rows)
             with tempfile.TemporaryDirectory() as tmp:
                 save_torch(Path(tmp) / STATE_FILE, {"algo": state, "epoch": epoch, "wall_s": wall,
                                                     "config": to_dict(cfg)})
-                session.report(report, Path(tmp))
+                session.report(report, Path(tmp), rows=rows)
         else:
             session.report(report, None)
+    if rank == 0:
+        save_torch(run_dir / POLICY_FILE, algo.policy())
+
+
+def load_policy(run_dir: str | Path):
+    """The policy a finished stage-2 run exported (any method's ContextPolicy)."""
+    return load_torch(Path(run_dir) / POLICY_FILE)
 
 
 def _check(metrics: dict, epoch: int, cfg: ExperimentConfig) -> None:
@@ -200,14 +209,7 @@ def run_stage2(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, sta
                params: dict | None = None, show: bool = True) -> list[dict]:
     """Run (or resume) the stage-2 method of `cfg`; returns the rows of the results table."""
     run_dir = Path(run_dir).absolute()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    trial_id = trial_id or run_dir.name
-    keys = [s["keys"] for s in stages.teachers]
-    config = {"cfg": to_dict(cfg), "root": str(Path(root).absolute()), "data_dir": str(stages.data_dir),
-              "keys": keys, "run_dir": str(run_dir),
-              "identity": results.identity(cfg, experiment, trial_id, params,
-                                           (stages.stage0_s, stages.stage1_s),
-                                           {"data": stages.data_dir.name, "teachers": keys})}
+    config = stage2_config(cfg, root, run_dir, stages, experiment, trial_id or run_dir.name, params)
     watcher = _Watcher(run_dir / "metrics.parquet", cfg.stage2.epochs, cfg.method, show)
     watcher.start()
     try:
@@ -218,6 +220,19 @@ def run_stage2(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, sta
     finally:
         watcher.stop()
     return results.read_results(run_dir / "metrics.parquet").to_pylist()
+
+
+def stage2_config(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, stages,
+                  experiment: str, trial_id: str, params: dict | None = None) -> dict:
+    """What `stage2_loop` needs, as plain values (it travels to Train workers)."""
+    run_dir = Path(run_dir).absolute()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    keys = [s["keys"] for s in stages.teachers]
+    return {"cfg": to_dict(cfg), "root": str(Path(root).absolute()), "data_dir": str(stages.data_dir),
+            "keys": keys, "run_dir": str(run_dir),
+            "identity": results.identity(cfg, experiment, trial_id, params,
+                                         (stages.stage0_s, stages.stage1_s),
+                                         {"data": stages.data_dir.name, "teachers": keys})}
 
 
 def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:

@@ -2,20 +2,21 @@
 # Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:
-    interactions: 30000
-    sac_steps: 30000
+    interactions: 40000
+    sac_steps: 40000
     random_steps: 2000
     tasks_per_worker: 5  # 5 SACs batched into one model per Ray task: 3x faster here
     sac: {policy_hidden: [64, 64], q_hidden: [64, 64], batch_size: 128, lr: 1.0e-3}
   teachers:
     checkpoint_every: 2000
+    tasks_per_worker: 5
     bcq:
       actor_hidden: [64, 64]
       critic_hidden: [64, 64]
       vae_hidden: [128, 128]
-      steps: 8000
+      steps: 10000
       eval_every: 2000
-    reward_ensemble: {members: 20, hidden: [128], steps: 2000}
+    reward_ensemble: {members: 10, hidden: [64], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}
   distill:
     latent_dim: 8
@@ -29,7 +30,7 @@ defaults:
     vae_hidden: [128, 128, 128]
     actor_hidden: [128, 128, 128]
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
-  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 5}
+  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 10}
   evaluation: {episodes: 5, report_from: 3}
   transfer:
     imitation_transitions: 5000

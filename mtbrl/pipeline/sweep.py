@@ -1,0 +1,242 @@
+"""Sweep files (tune_configs/*.yaml): parsing and validation before anything runs, and the
+driver that ensures stages 0-1 once, then runs every trial through a Ray Tune `Tuner`."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from mtbrl.config import PRESETS, ExperimentConfig, load_preset, stable_hash, to_dict
+from mtbrl.data import write_atomic_text
+from mtbrl.errors import ConfigError, MtbrlError
+
+DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
+KINDS = ("stage2", "transfer")
+
+
+@dataclass
+class SweepSpec:
+    """One experiment of the paper: distributions x grid x seeds, on one preset."""
+
+    path: str
+    experiment: str
+    distributions: list[str]
+    preset: str = "quickstart"
+    kind: str = "stage2"
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    data_seeds: list[int] = field(default_factory=lambda: [0])
+    grids: list[dict[str, Any]] = field(default_factory=lambda: [{}])  # the union of their points
+    set: dict[str, Any] = field(default_factory=dict)
+    num_samples: int = 1
+    max_concurrent_trials: int | None = None
+    workers_per_trial: int = 1
+    in_process: bool | None = None
+    description: str = ""
+
+    @property
+    def runs_in_process(self) -> bool:
+        return self.workers_per_trial == 1 if self.in_process is None else self.in_process
+
+    def base_config(self, distribution: str, seed: int = 0, data_seed: int = 0) -> ExperimentConfig:
+        cfg = load_preset(self.preset, distribution, seed=seed, data_seed=data_seed)
+        fixed = {**self.set, "stage2.num_workers": self.workers_per_trial}
+        return cfg.replace(fixed, where=f"{self.path}: set")
+
+    def points(self) -> list[dict[str, Any]]:
+        """The trial points: every grid's grid_search values expanded (a union over grids).
+        Each point is {"kind": ..., "overrides": {...}}; sampled domains stay in `sampled`."""
+        out = []
+        for grid in self.grids:
+            fixed = {k: v for k, v in grid.items() if k != "kind" and not _is_sampled(v)}
+            keys = list(fixed)
+            combos = itertools.product(*(_expand(fixed[k]) for k in keys))
+            out += [{"kind": grid.get("kind", self.kind), "overrides": dict(zip(keys, c))} for c in combos]
+        return out
+
+    def sampled(self) -> dict[str, Any]:
+        """choice / uniform / loguniform entries (only with a single grid): drawn by Tune."""
+        return {k: v for k, v in self.grids[0].items() if _is_sampled(v)} if len(self.grids) == 1 else {}
+
+    def trial_configs(self) -> list[ExperimentConfig]:
+        """Every trial's config, with sampled entries at each of their candidate values."""
+        sampled = [dict(zip(self.sampled(), c)) for c in itertools.product(
+            *(_bounds(v) for v in self.sampled().values()))]
+        return [self.base_config(d, s, ds).replace({**p["overrides"], **extra},
+                                                    where=f"{self.path}: grid")
+                for d in self.distributions for s in self.seeds for ds in self.data_seeds
+                for p in self.points() for extra in sampled]
+
+
+def _is_sampled(value: Any) -> bool:
+    return isinstance(value, dict) and next(iter(value), None) in ("choice", "uniform", "loguniform")
+
+
+def _expand(value: Any) -> list:
+    return list(value["grid_search"]) if isinstance(value, dict) else [value]
+
+
+def _bounds(value: Any) -> list:
+    return list(next(iter(value.values())))
+
+
+TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions", "preset", "seeds",
+            "data_seeds", "grid", "grids", "set", "num_samples", "max_concurrent_trials",
+            "workers_per_trial", "in_process"}
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Parse and validate a sweep file; every mistake is one ConfigError naming file and key."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"{path}: sweep file does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: a sweep file is a mapping of keys, got {type(raw).__name__}")
+    for key in raw:
+        if key not in TOP_KEYS:
+            raise ConfigError(f"{path}: unknown key '{key}'; expected one of: {', '.join(sorted(TOP_KEYS))}")
+    where = str(path)
+    dists = raw.get("distributions", raw.get("distribution"))
+    dists = [dists] if isinstance(dists, str) else dists
+    if not dists or not all(isinstance(d, str) for d in dists):
+        raise ConfigError(f"{where}: 'distributions' must name one or more task distributions")
+    spec = SweepSpec(path=where, experiment=_typed(raw, "experiment", str, path.stem, where),
+                     distributions=list(dists), preset=_typed(raw, "preset", str, "quickstart", where),
+                     kind=_typed(raw, "kind", str, "stage2", where),
+                     seeds=_int_list(raw, "seeds", [0, 1, 2], where),
+                     data_seeds=_int_list(raw, "data_seeds", [0], where),
+                     grids=_grids(raw, where), set=_typed(raw, "set", dict, {}, where),
+                     num_samples=_typed(raw, "num_samples", int, 1, where),
+                     max_concurrent_trials=_typed(raw, "max_concurrent_trials", int, None, where),
+                     workers_per_trial=_typed(raw, "workers_per_trial", int, 1, where),
+                     in_process=_typed(raw, "in_process", bool, None, where),
+                     description=_typed(raw, "description", str, "", where))
+    if spec.preset not in PRESETS:
+        raise ConfigError(f"{where}: preset must be one of {list(PRESETS)}, got '{spec.preset}'")
+    if spec.kind not in KINDS:
+        raise ConfigError(f"{where}: kind must be one of {list(KINDS)}, got '{spec.kind}'")
+    for i, grid in enumerate(spec.grids):
+        name = "grid" if "grid" in raw else f"grids[{i}]"
+        kind = grid.get("kind", spec.kind)
+        if kind not in KINDS:
+            raise ConfigError(f"{where}: {name}.kind must be one of {list(KINDS)}, got '{kind}'")
+        for key, value in grid.items():
+            if key != "kind":
+                _check_domain(value, f"{where}: {name}.{key}")
+        if len(spec.grids) > 1 and any(_is_sampled(v) for v in grid.values()):
+            raise ConfigError(f"{where}: {name}: choice/uniform/loguniform need a single grid")
+    spec.trial_configs()  # every grid value type-checked against the config, for every distribution
+    return spec
+
+
+def _grids(raw: dict, where: str) -> list[dict]:
+    if "grid" in raw and "grids" in raw:
+        raise ConfigError(f"{where}: give 'grid' or 'grids', not both")
+    grids = raw.get("grids", [raw.get("grid") or {}])
+    if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
+        raise ConfigError(f"{where}: 'grids' must be a list of mappings (dotted key -> values)")
+    return grids
+
+
+def _check_domain(value: Any, where: str) -> None:
+    if not isinstance(value, dict):
+        return
+    if len(value) != 1 or next(iter(value)) not in DOMAINS:
+        raise ConfigError(f"{where} must be a value or one of {{{', '.join(DOMAINS)}: [...]}}, "
+                          f"got {value!r}")
+    name, values = next(iter(value.items()))
+    if not isinstance(values, list) or not values or (
+            name in ("uniform", "loguniform") and len(values) != 2):
+        raise ConfigError(f"{where}.{name} needs a list"
+                          + (" [low, high]" if name in ("uniform", "loguniform") else " of values"))
+
+
+def _typed(raw: dict, key: str, tp: type, default: Any, where: str) -> Any:
+    if key not in raw or raw[key] is None:
+        return default
+    value = raw[key]
+    if not isinstance(value, tp) or (tp is int and isinstance(value, bool)):
+        raise ConfigError(f"{where}: '{key}' must be {tp.__name__}, got {value!r}")
+    return value
+
+
+def _int_list(raw: dict, key: str, default: list[int], where: str) -> list[int]:
+    value = raw.get(key, default)
+    if not isinstance(value, list) or not value or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value):
+        raise ConfigError(f"{where}: '{key}' must be a non-empty list of integers, got {value!r}")
+    return value
+
+
+def stage01_configs(spec: SweepSpec) -> list[ExperimentConfig]:
+    """One config per distinct (distribution, data seed, collection, teachers) of the sweep."""
+    seen, out = set(), []
+    for cfg in spec.trial_configs():
+        key = stable_hash({"d": cfg.distribution, "s": cfg.data_seed, "n": cfg.n_train_tasks,
+                           "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
+        if key not in seen:
+            seen.add(key)
+            out.append(cfg)
+    return out
+
+
+def tune_domain(value: Any):
+    """A sweep file's grid entry as Tune's search space."""
+    from ray import tune
+
+    if not isinstance(value, dict):
+        return value
+    (name, values), = value.items()
+    if name == "grid_search":
+        return tune.grid_search(values)
+    if name == "choice":
+        return tune.choice(values)
+    return (tune.uniform if name == "uniform" else tune.loguniform)(*values)
+
+
+def results_dir(root: Path, experiment: str) -> Path:
+    return root / "results" / experiment
+
+
+def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,
+              storage: str | None = None, show: bool = True) -> Path:
+    """Run (or resume) the sweep of `path`; returns the results folder."""
+    from mtbrl.pipeline.runtime import ensure_ray
+    from mtbrl.pipeline.stages import ensure_stages
+    from mtbrl.pipeline.tune_job import launch
+
+    spec = load_sweep(path)  # fails before Ray starts
+    root = Path(root).absolute()
+    out = results_dir(root, spec.experiment)
+    storage = storage or str(root / "runs" / "tune")
+    if "://" not in storage and not os.path.isabs(storage):
+        raise ConfigError(f"--storage must be an absolute path or a URI, got '{storage}'")
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic_text(out / "sweep.json", json.dumps(
+        {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
+         "experiment": spec.experiment}, indent=1))
+    ensure_ray(address)
+    for cfg in stage01_configs(spec):
+        ensure_stages(cfg, root, show=show)
+    launch(spec, root, storage, out, resume=resume, show=show)
+    return out
+
+
+def resume_sweep(directory: str | Path, address: str | None = None, show: bool = True) -> Path:
+    """`mtbrl resume DIR`: continue the sweep whose results folder is DIR."""
+    info_path = Path(directory) / "sweep.json"
+    if not info_path.exists():
+        raise MtbrlError(f"{directory}: no sweep.json; give the results folder of a sweep "
+                         "(results/<experiment>)")
+    info = json.loads(info_path.read_text())
+    return run_sweep(info["path"], info["root"], resume=True, address=address,
+                     storage=info["storage"], show=show)

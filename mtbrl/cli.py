@@ -104,7 +104,8 @@ def cmd_transfer(args) -> None:
     stages = ensure_stages(cfg, root, address=args.address)
     run_dir = run_dir_for(root, cfg)
     run_stage2(cfg, root, run_dir, stages, in_process=True)  # the policy to transfer (resumes/reuses)
-    ident = results.identity(cfg, "manual", run_dir.name + "-transfer")
+    ident = results.identity(cfg, "manual", run_dir.name + "-transfer",
+                             stage_times=(stages.stage0_s, stages.stage1_s))
     rows = run_transfer(cfg, load_policy(run_dir), run_dir / "transfer.parquet", ident,
                         address=args.address)
     last = max(r["env_steps"] for r in rows)
@@ -131,6 +132,56 @@ def cmd_status(args) -> None:
     from mtbrl.pipeline.status import print_status
 
     print_status(args.dir, top=args.top)
+
+
+def cmd_quickstart(args) -> None:
+    from mtbrl.pipeline.quickstart import run_quickstart
+
+    run_quickstart(_root(args), args.sweep, address=args.address)
+
+
+def cmd_evaluate(args) -> None:
+    import numpy as np
+
+    from mtbrl.algos.evaluate import PriorMeanPolicy
+    from mtbrl.config import load_yaml
+    from mtbrl.pipeline.runtime import ensure_ray
+    from mtbrl.pipeline.stage2 import evaluate_policy
+    from mtbrl.pipeline.train_job import load_policy
+
+    run_dir = Path(args.run_dir)
+    cfg = load_yaml(run_dir / "config.yaml")
+    if args.split:
+        cfg = cfg.replace({"evaluation.split": args.split})
+    policy = load_policy(run_dir)
+    if args.prior_mean:
+        policy = PriorMeanPolicy(policy)
+    ensure_ray(args.address)
+    evals = evaluate_policy(policy, cfg, seed=args.seed)
+    reported = [e.reported_return for e in evals]
+    first = [e.episode_returns[0] for e in evals]
+    print(f"{cfg.method}{' (z = prior mean)' if args.prior_mean else ''} on {len(evals)} "
+          f"{cfg.evaluation.split} tasks of {cfg.distribution}: return {np.mean(reported):.1f} "
+          f"(episodes {cfg.evaluation.report_from}-{cfg.evaluation.episodes}), "
+          f"episode 1 {np.mean(first):.1f}")
+
+
+def cmd_export_minari(args) -> None:
+    from mtbrl.data.minari_io import export_minari
+
+    print(f"Minari dataset written to {export_minari(args.file, args.dataset_id, args.data_path)}")
+
+
+def cmd_import_minari(args) -> None:
+    import json
+
+    from mtbrl.data.minari_io import import_minari
+
+    task = json.loads(args.task) if args.task else None
+    meta = import_minari(args.dataset, args.out, args.distribution, task=task,
+                         task_index=args.task_index, data_path=args.data_path)
+    print(f"{args.out}: {meta['n_transitions']} transitions of {meta['distribution']} "
+          f"from {meta.get('source')}")
 
 
 def _add_stage_args(p: argparse.ArgumentParser, method: bool = False) -> None:
@@ -185,6 +236,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir")
     p.add_argument("--top", type=int, default=5)
     p.set_defaults(func=cmd_status)
+    p = sub.add_parser("evaluate", help="Alg. 5 on the test (or train/ood) tasks for a finished run")
+    p.add_argument("run_dir")
+    p.add_argument("--split", choices=["train", "test", "ood"])
+    p.add_argument("--prior-mean", action="store_true", help="hold z at the prior mean (no inference)")
+    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--address")
+    p.set_defaults(func=cmd_evaluate)
+    p = sub.add_parser("export-minari", help="write a task batch file as a Minari dataset")
+    p.add_argument("file")
+    p.add_argument("dataset_id", help="Minari id, e.g. mtbrl/halfcheetahvel-task0-v0")
+    p.add_argument("--data-path", help="Minari root (default $MINARI_DATASETS_PATH)")
+    p.set_defaults(func=cmd_export_minari)
+    p = sub.add_parser("import-minari", help="read a Minari dataset into a task batch file")
+    p.add_argument("dataset", help="a Minari dataset id or folder")
+    p.add_argument("out")
+    p.add_argument("--distribution", "-d", required=True)
+    p.add_argument("--task", help="the task as JSON (default: the dataset's own, if it has one)")
+    p.add_argument("--task-index", type=int, default=0)
+    p.add_argument("--data-path")
+    p.set_defaults(func=cmd_import_minari)
+    from mtbrl.analysis.cli import add_plot_parser
+
+    add_plot_parser(sub)
+    p = sub.add_parser("quickstart", help="HalfCheetahVel end to end: data, teachers, the full "
+                                          "model and two comparisons, figures, a final table")
+    p.add_argument("--sweep", default="tune_configs/quickstart.yaml")
+    p.add_argument("--root", help="workspace folder (default $MTBRL_HOME or .)")
+    p.add_argument("--address", help="Ray cluster address (default: a local cluster)")
+    p.set_defaults(func=cmd_quickstart)
     return parser
 
 

@@ -10,6 +10,11 @@ os.environ.setdefault("RAY_TRAIN_ENABLE_PREEMPTION_WATCHER", "0")
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 import pytest  # noqa: E402
+import torch  # noqa: E402
+
+# One thread in the test process: Ray workers and subprocesses use the other core, and two
+# spinning OpenMP threads on a busy 2-core machine slow every small op down several times.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

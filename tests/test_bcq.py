@@ -162,3 +162,34 @@ def test_next_state_ensemble_predicts_states():
 def test_bad_target_name():
     with pytest.raises(ValueError, match="target must be"):
         PredictionEnsemble(3, 2, "value", EnsembleConfig())
+
+
+def test_a_batched_group_computes_what_lone_teachers_compute():
+    """Members of one batched BCQ equal lone BCQs holding their weights (the grouping is exact)."""
+    torch.manual_seed(0)
+    group = BCQ(3, 2, 1.0, CFG, members=3)
+    lones = []
+    for m in range(3):
+        lone = BCQ(3, 2, 1.0, CFG)
+        lone.load_state_dict(group.member_state(m))
+        lones.append(lone)
+    b = fixed_batch()
+    cond, act = b.obs, b.action
+    q_group = group.q1(cond.expand(3, -1, -1), act.expand(3, -1, -1))
+    for m, lone in enumerate(lones):
+        torch.testing.assert_close(q_group[m], lone.q1(cond, act)[0])
+        torch.testing.assert_close(group.actor(cond.expand(3, -1, -1), act.expand(3, -1, -1))[m],
+                                   lone.actor(cond, act)[0])
+    # the summed loss gives each member the gradient it would get alone
+    torch.manual_seed(5)
+    loss = group.vae.loss(cond.expand(3, -1, -1), act.expand(3, -1, -1))
+    loss.backward()
+    for m, lone in enumerate(lones):
+        torch.manual_seed(5)
+        noise = torch.randn(3, 64, 4)[m]  # the group's noise for member m
+        mean, std = lone.vae.encode(cond, act)
+        recon = lone.vae.decode(cond, mean + std * noise)
+        kl = -0.5 * (1 + std.square().log() - mean.square() - std.square())
+        ((recon - act).square().mean() + 0.5 * kl.mean()).backward()
+        g_group = group.vae.encoder.layers[0].weight.grad[m]
+        torch.testing.assert_close(g_group, lone.vae.encoder.layers[0].weight.grad[0])

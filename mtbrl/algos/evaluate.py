@@ -48,3 +48,18 @@ def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report
         returns.append(total)
     reported = float(np.mean(returns[report_from - 1:]))
     return TaskEvaluation(returns, reported, sizes)
+
+
+class PriorMeanPolicy:
+    """A policy with task inference switched off: z is always the prior mean (0), whatever the
+    context (the 'no task inference' reference of the evaluation table)."""
+
+    def __init__(self, policy: ContextPolicy):
+        self.policy = policy
+
+    def infer(self, context: torch.Tensor):
+        prior = self.policy.infer(torch.zeros(0, 0))
+        return type(prior)(torch.zeros_like(prior.mean), torch.zeros_like(prior.var))
+
+    def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
+        return self.policy.act(obs, z)

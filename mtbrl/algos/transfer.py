@@ -11,6 +11,7 @@ references: SAC from scratch with the same network sizes, and the "SAC variant" 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -95,7 +96,8 @@ def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple
     if method == "mbml_init":
         extra["imitation_nll"] = imitate(agent, obs, actions, cfg.imitation_steps,
                                          cfg.sac.batch_size, generator)[-1]
-    curve_steps, curve_returns = [], []
+    curve_steps, curve_returns, curve_wall = [], [], []
+    start = time.time()
 
     def evaluate(step: int) -> None:
         if step % cfg.eval_every == 0 or step == 0:
@@ -103,12 +105,13 @@ def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple
                           seed=seed + 50_000 + step)
             curve_steps.append(step)
             curve_returns.append(float(np.mean(ret)))
+            curve_wall.append(time.time() - start)
 
     evaluate(0)
     random_steps = 0 if method == "mbml_init" else cfg.random_steps
     buffer = ReplayBuffer(cfg.env_steps, obs_dim, act_dim)
     run_sac([env], agent, [buffer], cfg.env_steps, random_steps, 1, cfg.sac.batch_size,
             seeds=[seed], on_step=evaluate, generator=generator)
-    return {"method": method, "env_steps": curve_steps, "returns": curve_returns,
+    return {"method": method, "env_steps": curve_steps, "returns": curve_returns, "wall_s": curve_wall,
             "pre_training_env_steps": cfg.imitation_transitions if method == "mbml_init" else 0,
             **extra}

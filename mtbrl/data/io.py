@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -19,30 +15,11 @@ from mtbrl import __version__
 from mtbrl.data.schema import (COLUMN_ORDER, FORMAT_VERSION, METADATA_KEY, VECTOR_COLUMNS,
                                transition_schema)
 from mtbrl.errors import DataError
+from mtbrl.fileio import atomic_path, write_atomic_text  # noqa: F401  (re-exported)
 
 ARRAY_DTYPES = {"task_index": np.int32, "episode": np.int32, "step": np.int32,
                 "obs": np.float32, "action": np.float32, "reward": np.float32,
                 "next_obs": np.float32, "terminal": np.bool_, "truncated": np.bool_}
-
-
-@contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it into place only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def write_atomic_text(path: str | Path, text: str) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
 
 
 def content_hash(arrays: dict[str, np.ndarray]) -> str:

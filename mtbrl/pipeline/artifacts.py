@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from mtbrl.config import stable_hash
-from mtbrl.data import atomic_path, write_atomic_text
+from mtbrl.fileio import atomic_path, write_atomic_text
 from mtbrl.errors import ArtifactError
 
 

@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mtbrl import __version__
-from mtbrl.data import atomic_path
+from mtbrl.fileio import atomic_path
 from mtbrl.errors import DataError
 
 F64, I64, STR = pa.float64(), pa.int64(), pa.string()

@@ -13,7 +13,7 @@ from typing import Any
 import yaml
 
 from mtbrl.config import PRESETS, ExperimentConfig, load_preset, stable_hash, to_dict
-from mtbrl.data import write_atomic_text
+from mtbrl.fileio import write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")

@@ -100,6 +100,11 @@ def stage2_loop(config: dict, session) -> None:
             algo.load_state_dict(state["algo"])
             start_epoch, wall_before = state["epoch"] + 1, state["wall_s"]
     run_dir = Path(config["run_dir"])
+    if rank == 0:
+        from mtbrl.config import dump_yaml
+        from mtbrl.data import write_atomic_text
+
+        write_atomic_text(run_dir / "config.yaml", dump_yaml(cfg))
     table = run_dir / "metrics.parquet"
     ident = config["identity"]
     start = time.time()

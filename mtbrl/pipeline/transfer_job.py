@@ -3,6 +3,7 @@ learning curves (return against environment steps) go to the results table."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import ray
@@ -30,13 +31,17 @@ def transfer_tasks(cfg: ExperimentConfig) -> list:
 
 
 def run_transfer(cfg: ExperimentConfig, policy, table: str | Path, ident: dict,
-                 address: str | None = None, show: bool = True) -> list[dict]:
-    """Every transfer method on every test task; rows upserted into `table` as curves finish."""
+                 address: str | None = None, show: bool = True, cpus: float = 1.0) -> list[dict]:
+    """Every transfer method on every test task; rows upserted into `table` as curves finish.
+
+    `cpus` per run: inside a Tune trial (which already holds its CPU) runs take 0, so they fit
+    in the trial's placement group instead of waiting for CPUs that trials hold."""
     ensure_ray(address)
     ref = ray.put(policy)
     jobs = [(i, task, method) for i, task in enumerate(transfer_tasks(cfg))
             for method in cfg.transfer.methods]
-    refs = [_transfer_remote.remote(ref if method == "mbml_init" else None, cfg.distribution, task,
+    refs = [_transfer_remote.options(num_cpus=cpus).remote(
+                ref if method == "mbml_init" else None, cfg.distribution, task,
                                     cfg.transfer, cfg.distill.q_hidden, method,
                                     cfg.seed * 7919 + 31 * i, cfg.evaluation.horizon)
             for i, task, method in jobs]
@@ -56,9 +61,7 @@ def run_transfer(cfg: ExperimentConfig, policy, table: str | Path, ident: dict,
 
 
 def curve_rows(ident: dict, task_index: int, task, split: str, curve: dict) -> list[dict]:
-    import json
-
     return [{**ident, "kind": "transfer", "method": curve["method"], "env_steps": step,
-             "split": split, "task_index": task_index, "task": json.dumps(task), "return": ret,
-             "params": ident.get("params")}
-            for step, ret in zip(curve["env_steps"], curve["returns"])]
+             "wall_s": wall, "split": split, "task_index": task_index, "task": json.dumps(task),
+             "return": ret}
+            for step, ret, wall in zip(curve["env_steps"], curve["returns"], curve["wall_s"])]

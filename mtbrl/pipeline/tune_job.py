@@ -80,7 +80,7 @@ def trial_fn(config: dict) -> None:
         ident = results.identity(cfg, config["experiment"], name, params,
                                  (stages.stage0_s, stages.stage1_s))
         rows = run_transfer(cfg, load_policy(policy_dir), run_dir / "transfer.parquet", ident,
-                            show=False)
+                            show=False, cpus=0)
         final = max(r["env_steps"] for r in rows)
         tune.report({"env_steps": final, "rows_json": json.dumps(rows, default=str),
                      **{f"return_{m}": _mean(r["return"] for r in rows

@@ -1,0 +1,43 @@
+"""`mtbrl plot RESULTS_DIR`: the paper's figures and Table 10 from a sweep's results folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAMES = "main_comparison, ablations, triplet_margin, reward_ensemble, transfer, runtime"
+
+
+def add_plot_parser(subparsers) -> argparse.ArgumentParser:
+    """Add `plot RESULTS_DIR [--figure NAME] [--out DIR] [--window N]` to `subparsers`."""
+    p = subparsers.add_parser("plot", help="the paper's figures (PNG) and Table 10 from results")
+    p.add_argument("results_dir", help="a sweep's results folder (results/<experiment>)")
+    p.add_argument("--figure", metavar="NAME", help=f"only this figure, one of: {NAMES}")
+    p.add_argument("--out", help="output folder (default RESULTS_DIR/figures)")
+    p.add_argument("--window", type=int, default=30,
+                   help="smoothing: trailing window over evaluations (default 30; 0: none)")
+    p.add_argument("--exclude-current", action="store_true",
+                   help="smooth as the official plots: the mean of the previous N evaluations")
+    p.set_defaults(func=cmd_plot)
+    return p
+
+
+def cmd_plot(args) -> None:
+    """With --figure, errors (e.g. MissingRunsError) propagate: `mtbrl.cli.main` prints them as
+    one line and exits 2. Without, one line per figure: its path, or why it was skipped."""
+    from mtbrl.analysis.figures import FIGURES, make_figures, plot_figure, runtime
+    from mtbrl.errors import ConfigError
+
+    if args.figure and args.figure not in FIGURES:
+        raise ConfigError(f"--figure must be one of {', '.join(FIGURES)}, got '{args.figure}'")
+    out = Path(args.out) if args.out else Path(args.results_dir) / "figures"
+    smoothing = {"window": args.window or None, "include_current": not args.exclude_current}
+    if args.figure == "runtime":
+        print(runtime(args.results_dir, out)[0])
+    elif args.figure:
+        print(plot_figure(args.figure, args.results_dir, out, **smoothing)[0])
+    else:
+        made = make_figures(args.results_dir, out, **smoothing)
+        for name in FIGURES:
+            print(f"{name}: {made[name]}" if name in made
+                  else f"{name}: skipped: {made.skipped[name]}")

@@ -1,0 +1,52 @@
+"""Results tables as pandas DataFrames: one or many results folders or Parquet files, validated."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from mtbrl.errors import DataError
+from mtbrl.pipeline.results import ROW_KEY, read_results
+
+TRIAL_COLUMNS = ("experiment", "trial_id", "status", "kind", "method", "distribution", "seed",
+                 "wall_s", "stage0_s", "stage1_s")
+
+
+def _files(paths: tuple, name: str) -> list[Path]:
+    if not paths:
+        raise DataError(f"no results given: name a results folder or a {name} file")
+    # a folder, or (when missing) anything not named *.parquet, stands for the folder's table
+    return [Path(p) / name if Path(p).is_dir() or Path(p).suffix != ".parquet" else Path(p)
+            for p in paths]
+
+
+def load_results(*paths: str | Path) -> pd.DataFrame:
+    """Every row of the given results folders (their metrics.parquet) or results files, in one
+    DataFrame; a row loaded twice (the same file given twice) is kept once."""
+    frames = [read_results(f).to_pandas() for f in _files(paths, "metrics.parquet")]
+    rows = pd.concat(frames, ignore_index=True)
+    return rows.drop_duplicates(subset=["experiment", *ROW_KEY], keep="last", ignore_index=True)
+
+
+def _read_trials(path: Path) -> pd.DataFrame:
+    if not path.exists():
+        raise DataError(f"{path}: trials file does not exist")
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DataError(f"{path}: not a readable Parquet file "
+                        f"(truncated or corrupt: {exc})") from None
+    missing = [c for c in TRIAL_COLUMNS if c not in table.column_names]
+    if missing:
+        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl trials table")
+    return table.to_pandas()
+
+
+def load_trials(*paths: str | Path) -> pd.DataFrame:
+    """One row per trial from the given results folders (their trials.parquet) or trials files."""
+    frames = [_read_trials(f) for f in _files(paths, "trials.parquet")]
+    trials = pd.concat(frames, ignore_index=True)
+    return trials.drop_duplicates(subset=["experiment", "trial_id"], keep="last", ignore_index=True)

@@ -1,0 +1,84 @@
+"""The paper preset equals ../shared/SPEC.md number by number (no test runs it); the other
+presets load for every distribution; configs reject unknown keys and wrong types."""
+
+from __future__ import annotations
+
+import pytest
+
+from mtbrl.config import load_preset, load_yaml, dump_yaml
+from mtbrl.envs import DISTRIBUTIONS
+from mtbrl.errors import ConfigError
+
+# SPEC.md, "Task distributions" (Table 9) and "Stage 0"
+INTERACTIONS = {"HalfCheetahVel": 60_000, "AntDir": 200_000, "AntGoal": 300_000, "WalkerParam": 300_000,
+                "HumanoidDir-M": 600_000, "HumanoidDir": 600_000, "UmazeGoal-M": 30_000}
+SAC_STEPS = {"HalfCheetahVel": 60_000, "AntDir": 600_000, "AntGoal": 600_000, "WalkerParam": 400_000,
+             "HumanoidDir-M": 600_000, "HumanoidDir": 600_000, "UmazeGoal-M": 60_000}
+# SPEC.md, "Stage 1": BCQ training length in the official code
+BCQ_STEPS = {"HalfCheetahVel": 50_000, "UmazeGoal-M": 50_000, "AntGoal": 100_000, "WalkerParam": 100_000,
+             "AntDir": 125_000, "HumanoidDir-M": 250_000, "HumanoidDir": 250_000}
+# SPEC.md, "Stage 2": reward ensemble thresholds
+THRESHOLDS = {"AntDir": 0.1, "AntGoal": 0.1, "WalkerParam": 0.1, "HumanoidDir-M": 0.2, "HumanoidDir": 0.2,
+              "HalfCheetahVel": 0.05, "UmazeGoal-M": 0.02}
+
+
+@pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
+def test_paper_preset_equals_spec(name):
+    cfg = load_preset("paper", name)
+    c = cfg.collect
+    assert (c.interactions, c.sac_steps) == (INTERACTIONS[name], SAC_STEPS[name])
+    assert c.random_steps == 10_000 and c.updates_per_step == 1 and c.horizon is None
+    s = c.sac
+    assert s.policy_hidden == (256, 256) and s.q_hidden == (1024,) * 7
+    assert (s.lr, s.tau, s.batch_size, s.gamma) == (3e-4, 5e-3, 256, 0.99)
+    b = cfg.teachers.bcq
+    assert b.actor_hidden == b.critic_hidden == (400, 300) and b.vae_hidden == (750, 750)
+    assert (b.lr, b.batch_size, b.gamma, b.tau, b.phi, b.lmbda, b.n_candidates) == (
+        3e-4, 100, 0.99, 0.005, 0.05, 0.75, 10)
+    assert b.steps == BCQ_STEPS[name] and b.select_best_by_online_return is False
+    r, n = cfg.teachers.reward_ensemble, cfg.teachers.next_state_ensemble
+    assert (r.members, r.hidden, r.lr, r.batch_size, r.steps) == (20, (128,), 3e-4, 128, 4_000)
+    assert (n.members, n.hidden, n.lr, n.batch_size, n.steps) == (20, (256,) * 6, 3e-4, 128, 20_000)
+    d = cfg.distill
+    assert (d.latent_dim, d.encoder_hidden) == (20, (200, 200, 200))
+    assert (d.q_hidden, d.g_hidden, d.xi_hidden) == ((1024,) * 9, (1024,) * 7, (1024,) * 8)
+    assert (d.lr, d.batch_size, d.context_size, d.beta, d.margin, d.n_candidates) == (
+        3e-4, 128, 64, 0.1, 2.0, 10)
+    assert d.reward_threshold == THRESHOLDS[name]
+    assert d.next_state_threshold == (0.2 if name == "WalkerParam" else None)
+    assert (d.triplet_anchor, d.kl_reduction) == ("accepted", "sum")  # the code, which made the figures
+    assert (d.nr_contexts, d.full_context_size, d.precision) == (10, 128, "fp32")
+    st = cfg.stage2
+    assert (st.epochs, st.steps_per_epoch, st.eval_every) == (1000, 100, 1)
+    e = cfg.evaluation
+    assert (e.episodes, e.report_from, e.horizon, e.split) == (5, 3, None, "test")
+    cb = cfg.contextual_bcq
+    assert (cb.critic_hidden, cb.vae_hidden, cb.actor_hidden) == (d.q_hidden, d.g_hidden, d.xi_hidden)
+    assert cb.context_size == 128 and cb.vae_trains_encoder is False
+    p = cfg.pearl
+    assert (p.latent_dim, p.hidden, p.reward_scale) == (5, (300, 300, 300), 5.0)
+    t = cfg.transfer
+    assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
+    assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)
+
+
+@pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])
+@pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
+def test_every_preset_loads_and_round_trips(preset, name, tmp_path):
+    cfg = load_preset(preset, name)
+    path = tmp_path / "cfg.yaml"
+    path.write_text(dump_yaml(cfg))
+    assert load_yaml(path) == cfg
+
+
+def test_unknown_keys_and_wrong_types_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key 'distill.margn'"):
+        load_preset("tiny", "HalfCheetahVel").replace({"distill.margn": 1.0})
+    with pytest.raises(ConfigError, match="distill.margin must be a number"):
+        load_preset("tiny", "HalfCheetahVel").replace({"distill.margin": "wide"})
+    with pytest.raises(ConfigError, match="unknown preset 'huge'"):
+        load_preset("huge", "HalfCheetahVel")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("distribution: HalfCheetahVel\ncollect: {sac_stepz: 3}\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: unknown key 'collect\.sac_stepz'"):
+        load_yaml(bad)

@@ -18,7 +18,7 @@ from torch import nn
 
 from mtbrl.config import BCQConfig
 from mtbrl.data import Transitions
-from mtbrl.nets import ConditionalVAE, EnsembleMLP, soft_update
+from mtbrl.nets import ConditionalVAE, EnsembleMLP, adam, soft_update
 
 NETWORKS = ("actor", "actor_target", "critic", "critic_target", "vae")
 OPTIMISERS = ("actor_opt", "critic_opt", "vae_opt")
@@ -80,9 +80,9 @@ class BCQ:
         self.critic_target = copy.deepcopy(self.critic)
         self.vae = ConditionalVAE(cond_dim, act_dim, 2 * act_dim, cfg.vae_hidden, max_action,
                                   members=members).to(self.device)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.vae_opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.lr)
+        self.actor_opt = adam(self.actor.parameters(), cfg.lr)
+        self.critic_opt = adam(self.critic.parameters(), cfg.lr)
+        self.vae_opt = adam(self.vae.parameters(), cfg.lr)
         self.steps = 0
 
     def twin_q(self, net: nn.Module, cond: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -18,7 +18,7 @@ from torch import nn
 from mtbrl.algos.bcq import BCQ, select_action
 from mtbrl.config import BCQConfig, ContextualBCQConfig
 from mtbrl.data import MultiTaskBatch
-from mtbrl.nets import ContextEncoder, Gaussian
+from mtbrl.nets import ContextEncoder, Gaussian, adam
 
 
 class ContextualBCQPolicy(nn.Module):
@@ -53,7 +53,7 @@ class ContextualBCQ:
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden)
         self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim)
-        self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=bcq_cfg.lr)
+        self.encoder_opt = adam(self.encoder.parameters(), bcq_cfg.lr)
         self.cfg, self.batches, self.local = cfg, batches, list(local_tasks)
         self.scale = len(self.local) * world_size / n_tasks  # losses averaged over all K tasks
         self.grad_sync = grad_sync

@@ -24,7 +24,7 @@ from mtbrl.algos.policy import Students
 from mtbrl.algos.triplet import hardest_pair_triplet, relabelled_triplet
 from mtbrl.config import DistillConfig
 from mtbrl.data import MultiTaskBatch, Transitions
-from mtbrl.nets import (EnsembleMLP, Gaussian, concat_ensembles, kl_standard_normal,
+from mtbrl.nets import (EnsembleMLP, Gaussian, adam, concat_ensembles, kl_standard_normal,
                         product_of_gaussians)
 
 VARIANTS = ("full", "no_relabelling", "no_triplet", "neither")
@@ -73,7 +73,7 @@ class MBMLDistill:
         self.k, self.world_size = n_tasks, world_size
         self.gather, self.grad_sync = gather, grad_sync
         self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.local]
-        self.opt = torch.optim.Adam(students.parameters(), lr=cfg.lr)
+        self.opt = adam(students.parameters(), cfg.lr)
         self.steps = 0
 
     @property

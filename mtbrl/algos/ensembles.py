@@ -12,7 +12,7 @@ from torch import nn
 
 from mtbrl.config import EnsembleConfig
 from mtbrl.data import TaskBatch
-from mtbrl.nets import EnsembleMLP
+from mtbrl.nets import EnsembleMLP, adam
 
 
 class Normaliser(nn.Module):
@@ -77,7 +77,7 @@ class EnsembleTrainer:
 
     def __init__(self, model: PredictionEnsemble, batch: TaskBatch):
         self.model, self.batch = model, batch
-        self.opt = torch.optim.Adam(model.net.parameters(), lr=model.cfg.lr)
+        self.opt = adam(model.net.parameters(), model.cfg.lr)
         if int(model.steps) == 0:
             model.fit_normalisers(batch)
 

@@ -14,7 +14,7 @@ from torch import nn
 from mtbrl.algos.sac import SAC
 from mtbrl.config import PEARLConfig, SACConfig
 from mtbrl.data import MultiTaskBatch, Transitions
-from mtbrl.nets import ContextEncoder, Gaussian, kl_standard_normal
+from mtbrl.nets import ContextEncoder, Gaussian, adam, kl_standard_normal
 
 
 class PEARLPolicy(nn.Module):
@@ -47,7 +47,7 @@ class BatchPEARL:
                             batch_size=cfg.batch_size, reward_scale=cfg.reward_scale)
         self.sac = SAC(obs_dim + cfg.latent_dim, act_dim, max_action, sac_cfg)
         self.sac.grad_sync = grad_sync
-        self.encoder_opt = torch.optim.Adam(self.encoder.parameters(), lr=lr)
+        self.encoder_opt = adam(self.encoder.parameters(), lr)
         self.cfg, self.batches, self.local, self.n_tasks = cfg, batches, list(local_tasks), n_tasks
         self.scale = len(self.local) * world_size / n_tasks
         self.world_size, self.grad_sync = world_size, grad_sync

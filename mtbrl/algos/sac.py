@@ -22,7 +22,7 @@ from torch.nn import functional as F
 
 from mtbrl.config import SACConfig
 from mtbrl.data import Transitions
-from mtbrl.nets import EnsembleMLP, soft_update
+from mtbrl.nets import EnsembleMLP, adam, soft_update
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
@@ -90,9 +90,9 @@ class SAC:
         self.log_alpha = torch.full((members, 1, 1), math.log(cfg.init_alpha), device=self.device,
                                     requires_grad=True)
         self.target_entropy = -float(act_dim)
-        self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.policy_opt = adam(self.policy.parameters(), cfg.lr)
+        self.critic_opt = adam(self.critic.parameters(), cfg.lr)
+        self.alpha_opt = adam([self.log_alpha], cfg.lr)
         self.steps = 0
         self.grad_sync = None  # set by data-parallel callers: averages gradients across workers
 

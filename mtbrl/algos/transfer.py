@@ -21,6 +21,7 @@ from mtbrl.algos.online import ReplayBuffer, rollout, run_sac
 from mtbrl.algos.policy import Students
 from mtbrl.algos.sac import SAC
 from mtbrl.config import TransferConfig
+from mtbrl.nets import adam
 
 METHODS = ("mbml_init", "sac_scratch", "sac_variant")
 
@@ -51,7 +52,7 @@ def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
 def imitate(agent: SAC, obs: torch.Tensor, actions: torch.Tensor, steps: int, batch_size: int,
             generator: torch.Generator) -> list[float]:
     """Alg. 8 lines 2-7: maximise log pi(a|s) of the collected actions; returns the NLL curve."""
-    opt = torch.optim.Adam(agent.policy.parameters(), lr=agent.cfg.lr)
+    opt = adam(agent.policy.parameters(), agent.cfg.lr)
     curve = []
     for _ in range(steps):
         index = torch.randint(len(obs), (batch_size,), generator=generator)

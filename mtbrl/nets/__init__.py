@@ -3,9 +3,9 @@
 from mtbrl.nets.context import (ContextEncoder, Gaussian, kl_divergence, kl_standard_normal,
                                 product_of_gaussians, standard_normal)
 from mtbrl.nets.ensemble import EnsembleLinear, EnsembleMLP, concat_ensembles
-from mtbrl.nets.mlp import MLP, soft_update
+from mtbrl.nets.mlp import MLP, adam, soft_update
 from mtbrl.nets.vae import ConditionalVAE
 
-__all__ = ["MLP", "soft_update", "EnsembleLinear", "EnsembleMLP", "concat_ensembles", "ConditionalVAE",
+__all__ = ["MLP", "adam", "soft_update", "EnsembleLinear", "EnsembleMLP", "concat_ensembles", "ConditionalVAE",
            "ContextEncoder", "Gaussian", "kl_divergence", "kl_standard_normal",
            "product_of_gaussians", "standard_normal"]

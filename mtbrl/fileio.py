@@ -27,3 +27,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 def write_atomic_text(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def read_parquet(path: str | Path, what: str, schema_only: bool = False):
+    """A Parquet table (or only its schema), with one clear error for a missing or broken file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from mtbrl.errors import DataError
+
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path}: {what} file does not exist")
+    try:
+        return pq.read_schema(path) if schema_only else pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None

@@ -36,11 +36,10 @@ class Fixed:
 
     def __init__(self, algo):
         self.algo = algo
-        self.states = [g.get_state() for g in algo.generators]
+        self.states = algo.streams.state_dict()
 
     def step(self):
-        for g, s in zip(self.algo.generators, self.states):
-            g.set_state(s)
+        self.algo.streams.load_state_dict(self.states)
         torch.manual_seed(0)
         return self.algo.train_step()
 
@@ -118,8 +117,8 @@ def test_save_load_is_identical(method, tmp_path):
 def test_contextual_bcq_encoder_learns_from_the_td_loss():
     algo = contextual()
     bcq = algo.bcq
-    obs, act, rew, nxt, term = algo._sample(8)
-    context = torch.cat(algo._sample(16)[:4], -1)
+    obs, act, rew, nxt, term = algo.streams.sample(8)
+    context = algo.streams.sample(16).context()
     z = algo.encoder(context).mean[:, None].expand(K, 8, -1)
     flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
     loss = bcq.critic_loss(flat(torch.cat([obs, z], -1)), flat(act), flat(rew),

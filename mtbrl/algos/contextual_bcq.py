@@ -17,7 +17,7 @@ from torch import nn
 
 from mtbrl.algos.bcq import BCQ, select_action
 from mtbrl.config import BCQConfig, ContextualBCQConfig
-from mtbrl.data import MultiTaskBatch
+from mtbrl.data import MultiTaskBatch, TaskStreams
 from mtbrl.nets import ContextEncoder, Gaussian, adam
 
 
@@ -57,7 +57,7 @@ class ContextualBCQ:
         self.cfg, self.batches, self.local = cfg, batches, list(local_tasks)
         self.scale = len(self.local) * world_size / n_tasks  # losses averaged over all K tasks
         self.grad_sync = grad_sync
-        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.local]
+        self.streams = TaskStreams(batches, self.local, seed)
         self.steps = 0
 
     @property
@@ -71,11 +71,6 @@ class ContextualBCQ:
             setattr(bcq, name, None)
         return ContextualBCQPolicy(copy.deepcopy(self.encoder), bcq).eval()
 
-    def _sample(self, n: int):
-        parts = [self.batches.sample(n, g, tasks=torch.tensor([l]))
-                 for l, g in enumerate(self.generators)]
-        return [torch.cat(p) for p in zip(*parts)]  # (K_l, n, .)
-
     def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules) -> None:
         for opt in opts:
             opt.zero_grad(set_to_none=True)
@@ -87,9 +82,9 @@ class ContextualBCQ:
 
     def train_step(self) -> dict[str, float]:
         bcq, k_l = self.bcq, len(self.local)
-        obs, act, rew, nxt, term = self._sample(bcq.cfg.batch_size)
-        context = torch.cat(self._sample(self.cfg.context_size)[:4], dim=-1)
-        noise = torch.stack([torch.randn(self.encoder.latent_dim, generator=g) for g in self.generators])
+        obs, act, rew, nxt, term = self.streams.sample(bcq.cfg.batch_size)
+        context = self.streams.sample(self.cfg.context_size).context()
+        noise = self.streams.draw(lambda g: torch.randn(self.encoder.latent_dim, generator=g))
         z = self.encoder(context).rsample(noise)  # line 7, (K_l, L)
         zz = z[:, None].expand(k_l, obs.shape[1], -1)
         flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
@@ -110,13 +105,12 @@ class ContextualBCQ:
     def state_dict(self) -> dict:
         return {"bcq": self.bcq.state_dict(), "encoder": self.encoder.state_dict(),
                 "encoder_opt": self.encoder_opt.state_dict(),
-                "generators": {i: g.get_state() for i, g in zip(self.local, self.generators)},
+                "generators": self.streams.state_dict(),
                 "steps": self.steps}
 
     def load_state_dict(self, state: dict) -> None:
         self.bcq.load_state_dict(state["bcq"])
         self.encoder.load_state_dict(state["encoder"])
         self.encoder_opt.load_state_dict(state["encoder_opt"])
-        for i, g in zip(self.local, self.generators):
-            g.set_state(state["generators"][i])
+        self.streams.load_state_dict(state["generators"])
         self.steps = int(state["steps"])

@@ -23,7 +23,7 @@ from mtbrl.algos.ensembles import Relabeller
 from mtbrl.algos.policy import Students
 from mtbrl.algos.triplet import hardest_pair_triplet, relabelled_triplet
 from mtbrl.config import DistillConfig
-from mtbrl.data import MultiTaskBatch, Transitions
+from mtbrl.data import MultiTaskBatch, TaskStreams
 from mtbrl.nets import (EnsembleMLP, Gaussian, adam, concat_ensembles, kl_standard_normal,
                         product_of_gaussians)
 
@@ -72,7 +72,7 @@ class MBMLDistill:
         self.local = list(local_tasks)
         self.k, self.world_size = n_tasks, world_size
         self.gather, self.grad_sync = gather, grad_sync
-        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.local]
+        self.streams = TaskStreams(batches, self.local, seed)
         self.opt = adam(students.parameters(), cfg.lr)
         self.steps = 0
 
@@ -87,18 +87,9 @@ class MBMLDistill:
 
         return copy.deepcopy(self.students).eval()
 
-    # -- sampling: every draw of task i from task i's generator -------------------------------
-    def _per_task(self, draw: Callable[[int, torch.Generator], torch.Tensor]) -> torch.Tensor:
-        return torch.stack([draw(l, g) for l, g in enumerate(self.generators)])
-
-    def _sample(self, n: int) -> Transitions:
-        parts = [self.batches.sample(n, g, tasks=torch.tensor([l]))
-                 for l, g in enumerate(self.generators)]
-        return Transitions(*(torch.cat(p) for p in zip(*parts)))
-
     def _gathered_context(self, n: int, sets: int = 1) -> torch.Tensor:
         """Every task's context sets, (K, sets, n, D): sampled by the task's owner, then gathered."""
-        own = self._sample(n * sets).context().reshape(len(self.local), sets, n, -1)
+        own = self.streams.sample(n * sets).context().reshape(len(self.local), sets, n, -1)
         return self.gather(own)
 
     # -- one step -----------------------------------------------------------------------------
@@ -111,7 +102,7 @@ class MBMLDistill:
                 posterior, triplet, extra = self._no_relabelling_context()
             elif self.variant == "neither":
                 n = cfg.full_context_size
-                ctx = self._sample(n).context().reshape(len(self.local), n, -1)
+                ctx = self.streams.sample(n).context().reshape(len(self.local), n, -1)
                 posterior, triplet, extra = self.students.encoder(ctx), None, {}
             else:
                 posterior, triplet, extra = self._relabelled_context()
@@ -153,7 +144,7 @@ class MBMLDistill:
                                 reward.reshape(kl_, self.k, nc, 1),
                                 new_next.reshape(kl_, self.k, nc, d_obs)], dim=-1)
         # line 6: c~_i, N_context drawn uniformly among the accepted (fewer if fewer passed)
-        scores = self._per_task(lambda l, g: torch.rand(self.k * nc, generator=g))
+        scores = self.streams.draw(lambda g: torch.rand(self.k * nc, generator=g))
         scores = torch.where(accepted.reshape(kl_, -1), scores, torch.full_like(scores, -1.0))
         top = scores.topk(min(nc, self.k * nc), dim=1)
         selected = torch.zeros_like(scores, dtype=torch.bool).scatter_(1, top.indices, top.values >= 0)
@@ -172,7 +163,7 @@ class MBMLDistill:
         if self.variant == "no_triplet":
             return posterior, None, extra
         anchors = accepted if cfg.triplet_anchor == "accepted" else selected
-        ranks = self._per_task(lambda l, g: torch.rand(self.k, nc, generator=g)).argsort(-1).argsort(-1)
+        ranks = self.streams.draw(lambda g: torch.rand(self.k, nc, generator=g)).argsort(-1).argsort(-1)
         triplet = relabelled_triplet(own_f, rel_f, anchors, ranks, mine, cfg.margin).sum() / self.k
         return posterior, triplet, extra
 
@@ -183,7 +174,7 @@ class MBMLDistill:
         posteriors = self.students.encoder(ctx)  # (K, N, L)
         mine = torch.tensor(self.local)
         triplet = hardest_pair_triplet(posteriors, mine, cfg.margin).sum()
-        pick = self._per_task(lambda l, g: torch.randint(cfg.nr_contexts, (), generator=g))
+        pick = self.streams.draw(lambda g: torch.randint(cfg.nr_contexts, (), generator=g))
         chosen = Gaussian(posteriors.mean[mine, pick], posteriors.var[mine, pick])
         return chosen, triplet, {}
 
@@ -191,11 +182,11 @@ class MBMLDistill:
         """Eq. 14-16 per local task (K_l,): z into Q_D, stop-gradient z into G_D and xi_D."""
         cfg, kl_ = self.cfg, len(self.local)
         n = cfg.batch_size
-        b = self._sample(n)
+        b = self.streams.sample(n)
         obs, act = b.obs.reshape(kl_, n, -1), b.action.reshape(kl_, n, -1)
-        noise = self._per_task(lambda l, g: torch.randn(posterior.mean.shape[-1], generator=g))
+        noise = self.streams.draw(lambda g: torch.randn(posterior.mean.shape[-1], generator=g))
         z = posterior.rsample(noise)
-        nu = self._per_task(lambda l, g: torch.randn(n, self.teachers.latent_dim, generator=g))
+        nu = self.streams.draw(lambda g: torch.randn(n, self.teachers.latent_dim, generator=g))
         nu = nu.clamp(-0.5, 0.5)
         with torch.no_grad():
             q_t, a_hat, xi_t = self.teachers.targets(obs, act, nu)
@@ -210,12 +201,11 @@ class MBMLDistill:
 
     def state_dict(self) -> dict:
         return {"students": self.students.state_dict(), "opt": self.opt.state_dict(),
-                "generators": {i: g.get_state() for i, g in zip(self.local, self.generators)},
+                "generators": self.streams.state_dict(),
                 "steps": self.steps}
 
     def load_state_dict(self, state: dict) -> None:
         self.students.load_state_dict(state["students"])
         self.opt.load_state_dict(state["opt"])
-        for i, g in zip(self.local, self.generators):
-            g.set_state(state["generators"][i])
+        self.streams.load_state_dict(state["generators"])
         self.steps = int(state["steps"])

@@ -13,7 +13,7 @@ from torch import nn
 
 from mtbrl.algos.sac import SAC
 from mtbrl.config import PEARLConfig, SACConfig
-from mtbrl.data import MultiTaskBatch, Transitions
+from mtbrl.data import MultiTaskBatch, TaskStreams, Transitions
 from mtbrl.nets import ContextEncoder, Gaussian, adam, kl_standard_normal
 
 
@@ -51,7 +51,7 @@ class BatchPEARL:
         self.cfg, self.batches, self.local, self.n_tasks = cfg, batches, list(local_tasks), n_tasks
         self.scale = len(self.local) * world_size / n_tasks
         self.world_size, self.grad_sync = world_size, grad_sync
-        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.local]
+        self.streams = TaskStreams(batches, self.local, seed)
         self.steps = 0
 
     @property
@@ -61,17 +61,12 @@ class BatchPEARL:
     def policy(self) -> PEARLPolicy:
         return copy.deepcopy(PEARLPolicy(self.encoder, self.sac)).eval()
 
-    def _sample(self, n: int) -> Transitions:
-        parts = [self.batches.sample(n, g, tasks=torch.tensor([l]))
-                 for l, g in enumerate(self.generators)]
-        return Transitions(*(torch.cat(p) for p in zip(*parts)))  # (K_l, n, .)
-
     def train_step(self) -> dict[str, float]:
         k_l = len(self.local)
-        context = self._sample(self.cfg.context_size).context()  # line 5
-        batch = self._sample(self.cfg.batch_size)
+        context = self.streams.sample(self.cfg.context_size).context()  # line 5
+        batch = self.streams.sample(self.cfg.batch_size)
         posterior = self.encoder(context)
-        noise = torch.stack([torch.randn(self.cfg.latent_dim, generator=g) for g in self.generators])
+        noise = self.streams.draw(lambda g: torch.randn(self.cfg.latent_dim, generator=g))
         z = posterior.rsample(noise)[:, None].expand(k_l, self.cfg.batch_size, -1)  # line 6
         flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
         aug = Transitions(flat(torch.cat([batch.obs, z], -1)), flat(batch.action), flat(batch.reward),
@@ -95,13 +90,12 @@ class BatchPEARL:
     def state_dict(self) -> dict:
         return {"sac": self.sac.state_dict(), "encoder": self.encoder.state_dict(),
                 "encoder_opt": self.encoder_opt.state_dict(),
-                "generators": {i: g.get_state() for i, g in zip(self.local, self.generators)},
+                "generators": self.streams.state_dict(),
                 "steps": self.steps}
 
     def load_state_dict(self, state: dict) -> None:
         self.sac.load_state_dict(state["sac"])
         self.encoder.load_state_dict(state["encoder"])
         self.encoder_opt.load_state_dict(state["encoder_opt"])
-        for i, g in zip(self.local, self.generators):
-            g.set_state(state["generators"][i])
+        self.streams.load_state_dict(state["generators"])
         self.steps = int(state["steps"])

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from mtbrl.errors import DataError
+from mtbrl.fileio import read_parquet
 from mtbrl.pipeline.results import ROW_KEY, read_results
 
 TRIAL_COLUMNS = ("experiment", "trial_id", "status", "kind", "method", "distribution", "seed",
@@ -32,13 +31,7 @@ def load_results(*paths: str | Path) -> pd.DataFrame:
 
 
 def _read_trials(path: Path) -> pd.DataFrame:
-    if not path.exists():
-        raise DataError(f"{path}: trials file does not exist")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DataError(f"{path}: not a readable Parquet file "
-                        f"(truncated or corrupt: {exc})") from None
+    table = read_parquet(path, "trials")
     missing = [c for c in TRIAL_COLUMNS if c not in table.column_names]
     if missing:
         raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl trials table")

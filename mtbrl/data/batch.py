@@ -118,3 +118,30 @@ class MultiTaskBatch:
         u = torch.rand(len(tasks), n, generator=generator)
         index = self.offsets[tasks, None] + (u * self.sizes[tasks, None]).long()
         return Transitions(*(t[index] for t in self.store))
+
+
+class TaskStreams:
+    """The random streams of some tasks of a MultiTaskBatch: every draw for task i comes from
+    task i's own generator (seeded by (seed, i)), so any split of the tasks over data-parallel
+    workers draws the same numbers for each task."""
+
+    def __init__(self, batches: MultiTaskBatch, tasks: Sequence[int], seed: int):
+        self.batches, self.tasks = batches, list(tasks)
+        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.tasks]
+
+    def sample(self, n: int) -> Transitions:
+        """(K_local, n, .): n transitions of each task, from its own stream."""
+        parts = [self.batches.sample(n, g, tasks=torch.tensor([local]))
+                 for local, g in enumerate(self.generators)]
+        return Transitions(*(torch.cat(p) for p in zip(*parts)))
+
+    def draw(self, fn) -> torch.Tensor:
+        """fn(generator) for every task, stacked: (K_local, ...)."""
+        return torch.stack([fn(g) for g in self.generators])
+
+    def state_dict(self) -> dict:
+        return {i: g.get_state() for i, g in zip(self.tasks, self.generators)}
+
+    def load_state_dict(self, states: dict) -> None:
+        for i, g in zip(self.tasks, self.generators):
+            g.set_state(states[i])

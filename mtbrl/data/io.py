@@ -15,7 +15,7 @@ from mtbrl import __version__
 from mtbrl.data.schema import (COLUMN_ORDER, FORMAT_VERSION, METADATA_KEY, VECTOR_COLUMNS,
                                transition_schema)
 from mtbrl.errors import DataError
-from mtbrl.fileio import atomic_path, write_atomic_text  # noqa: F401  (re-exported)
+from mtbrl.fileio import atomic_path, read_parquet, write_atomic_text  # noqa: F401  (re-exported)
 
 ARRAY_DTYPES = {"task_index": np.int32, "episode": np.int32, "step": np.int32,
                 "obs": np.float32, "action": np.float32, "reward": np.float32,
@@ -65,12 +65,7 @@ def write_task_batch(path: str | Path, arrays: dict[str, np.ndarray], metadata: 
 def read_metadata(path: str | Path) -> dict:
     """The file-level metadata alone (cheap: reads only the footer)."""
     path = Path(path)
-    if not path.exists():
-        raise DataError(f"{path}: task batch file does not exist")
-    try:
-        schema = pq.read_schema(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None
+    schema = read_parquet(path, "task batch", schema_only=True)
     raw = (schema.metadata or {}).get(METADATA_KEY)
     if raw is None:
         raise DataError(f"{path}: no '{METADATA_KEY.decode()}' metadata; not an mtbrl task batch")
@@ -94,10 +89,7 @@ def read_task_batch(path: str | Path, distribution: str | None = None,
 
         spec = get_distribution(distribution)
         obs_dim, act_dim = obs_dim or spec.obs_dim, act_dim or spec.act_dim
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None
+    table = read_parquet(path, "task batch")
     for name in COLUMN_ORDER:
         if name not in table.column_names:
             raise DataError(f"{path}: missing column '{name}'; expected columns: "

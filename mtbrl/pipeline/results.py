@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mtbrl import __version__
-from mtbrl.fileio import atomic_path
+from mtbrl.fileio import atomic_path, read_parquet
 from mtbrl.errors import DataError
 
 F64, I64, STR = pa.float64(), pa.int64(), pa.string()
@@ -102,12 +102,7 @@ def to_table(rows: list[dict]) -> pa.Table:
 def read_results(path: str | Path) -> pa.Table:
     """Read and validate a results file (one clear error for a missing or truncated one)."""
     path = Path(path)
-    if not path.exists():
-        raise DataError(f"{path}: results file does not exist")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None
+    table = read_parquet(path, "results")
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
         raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl results table")

@@ -6,20 +6,15 @@ import json
 from collections import Counter
 from pathlib import Path
 
-import pyarrow as pa
-import pyarrow.parquet as pq
-
 from mtbrl.errors import DataError
+from mtbrl.fileio import read_parquet
 
 
 def read_trials(directory: str | Path) -> list[dict]:
     path = Path(directory) / "trials.parquet"
     if not path.exists():
         raise DataError(f"{path}: no trials table; is {directory} the results folder of a sweep?")
-    try:
-        return pq.read_table(path).to_pylist()
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None
+    return read_parquet(path, "trials").to_pylist()
 
 
 def print_status(directory: str | Path, top: int = 5) -> None:

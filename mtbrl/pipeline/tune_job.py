@@ -148,8 +148,8 @@ class ResultsCallback(tune.Callback):
     """Driver side: upserts every reported row into metrics.parquet and keeps trials.parquet,
     both rewritten atomically on each event (a crash never leaves a half-written table)."""
 
-    def __init__(self, out: str | Path, experiment: str):
-        self.out, self.experiment = Path(out), experiment
+    def __init__(self, out: str | Path, experiment: str, show: bool = True):
+        self.out, self.experiment, self.show = Path(out), experiment, show
         self.trials: dict[str, dict] | None = None
 
     def on_trial_start(self, iteration, trials, trial, **info):
@@ -159,10 +159,18 @@ class ResultsCallback(tune.Callback):
         self._record(trial, "RUNNING", result)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
-        self._record(trial, "TERMINATED")
+        row = self._record(trial, "TERMINATED")
+        if self.show:
+            ret = row.get("final_return")
+            done = sum(t["status"] == "TERMINATED" for t in self.trials.values())
+            print(f"  trial {row['trial_id']} finished ({done}/{len(trials)}): "
+                  f"final test return {ret:.1f}" if ret is not None else
+                  f"  trial {row['trial_id']} finished ({done}/{len(trials)})", flush=True)
 
     def on_trial_error(self, iteration, trials, trial, **info):
-        self._record(trial, "ERROR", error=str(getattr(trial, "error_file", "") or "error"))
+        row = self._record(trial, "ERROR", error=str(getattr(trial, "error_file", "") or "error"))
+        if self.show:
+            print(f"  trial {row['trial_id']} failed: see {row['error']}", flush=True)
 
     def _load(self) -> dict[str, dict]:
         if self.trials is None:
@@ -204,6 +212,7 @@ class ResultsCallback(tune.Callback):
         table = pa.Table.from_pylist([{c: r.get(c) for c in TRIAL_SCHEMA.names} for r in trials.values()],
                                      schema=TRIAL_SCHEMA)
         results.write_table(self.out / "trials.parquet", table)
+        return row
 
 
 def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show: bool = True):
@@ -216,12 +225,13 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
     cpus = 1.0 if in_process else 0.01  # a trial that starts a TorchTrainer holds ~no CPU itself
     trainable = tune.with_resources(trial_fn, {"cpu": cpus})
     path = storage.rstrip("/") + "/" + spec.experiment
-    if resume and tune.Tuner.can_restore(path):
+    workers = spec.workers_per_trial
+    per_trial = 1 if in_process else workers
+    limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
+    restoring = resume and tune.Tuner.can_restore(path)
+    if restoring:
         tuner = tune.Tuner.restore(path, trainable, resume_unfinished=True, resume_errored=True)
     else:
-        workers = spec.workers_per_trial
-        per_trial = 1 if in_process else workers
-        limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
         param_space = {
             "distribution": tune.grid_search(spec.distributions), "seed": tune.grid_search(spec.seeds),
             "data_seed": tune.grid_search(spec.data_seeds),
@@ -233,10 +243,13 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
             trainable, param_space=param_space,
             tune_config=tune.TuneConfig(num_samples=spec.num_samples, max_concurrent_trials=limit),
             run_config=tune.RunConfig(name=spec.experiment, storage_path=storage,
-                                      callbacks=[ResultsCallback(str(out), spec.experiment)],
+                                      callbacks=[ResultsCallback(str(out), spec.experiment, show)],
                                       failure_config=tune.FailureConfig(max_failures=1),
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
-                                      verbose=1 if show else 0))
+                                      verbose=0))
+    if show:
+        print(f"sweep {spec.experiment}: {len(spec.trial_configs())} trials, at most {limit} at a time"
+              + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
     errors = [r for r in grid if r.error is not None]
     if show:

@@ -1,0 +1,74 @@
+"""The stage-1 teachers of a workspace on their own tasks, beside a random and a zero-action
+policy: return and mean |v - g| per HalfCheetahVel task (docs/benchmarks.md)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mtbrl.config import load_preset  # noqa: E402
+from mtbrl.envs import make_env, task_set  # noqa: E402
+from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
+from mtbrl.data import read_metadata  # noqa: E402
+from mtbrl.pipeline.collect import collection_dir, task_file, task_seed  # noqa: E402
+from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
+from mtbrl.pipeline.teachers import component_keys  # noqa: E402
+
+
+def run(env, policy, episodes: int, seed: int) -> tuple[float, float]:
+    """Mean return and mean |v - g| over `episodes` episodes."""
+    returns, errors = [], []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed + e)
+        done, total, err, n = False, 0.0, 0.0, 0
+        while not done:
+            obs, r, terminated, truncated, info = env.step(policy(obs))
+            total, err, n = total + r, err + abs(info["velocity"] - info["goal_velocity"]), n + 1
+            done = terminated or truncated
+        returns.append(total)
+        errors.append(err / n)
+    return float(np.mean(returns)), float(np.mean(errors))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--root", required=True)
+    parser.add_argument("--preset", default="quickstart")
+    parser.add_argument("--episodes", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    cfg = load_preset(args.preset, "HalfCheetahVel")
+    data = collection_dir(args.root, cfg)
+    store = ArtifactStore(args.root)
+    print("| task | g | random return (|v-g|) | zero action | SAC data, final | BCQ teacher |")
+    print("|---|---|---|---|---|---|")
+    rows = []
+    for i, g in enumerate(task_set("HalfCheetahVel", "train")[: cfg.n_train_tasks or None]):
+        meta = read_metadata(task_file(data, i))
+        key = component_keys(cfg.teachers, meta["content_sha256"], task_seed(cfg.data_seed, i),
+                             "HalfCheetahVel")["bcq"]
+        teacher = load_bcq(store, key, cfg)
+        env = make_env("HalfCheetahVel", task=g)
+        env.action_space.seed(i)
+        r = run(env, lambda o: env.action_space.sample(), args.episodes, 100)
+        z = run(env, lambda o: np.zeros(6, np.float32), args.episodes, 100)
+        b = run(env, teacher.act, args.episodes, 100)
+        rows.append((r, z, b))
+        print(f"| {i} | {g:.2f} | {r[0]:.0f} ({r[1]:.2f}) | {z[0]:.0f} ({z[1]:.2f}) | "
+              f"{meta['final_return']:.0f} | {b[0]:.0f} ({b[1]:.2f}) |")
+    mean = lambda k, j: np.mean([row[k][j] for row in rows])  # noqa: E731
+    print(f"| mean | | {mean(0, 0):.0f} ({mean(0, 1):.2f}) | {mean(1, 0):.0f} ({mean(1, 1):.2f}) | | "
+          f"{mean(2, 0):.0f} ({mean(2, 1):.2f}) |")
+    beats = sum(row[2][0] > max(row[0][0], row[1][0]) for row in rows)
+    print(f"BCQ beats both the random and the zero-action policy on {beats} of {len(rows)} tasks")
+
+
+if __name__ == "__main__":
+    main()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-NAMES = "main_comparison, ablations, triplet_margin, reward_ensemble, transfer, runtime"
+NAMES = "main_comparison, ablations, quickstart, triplet_margin, reward_ensemble, transfer, runtime"
 
 
 def add_plot_parser(subparsers) -> argparse.ArgumentParser:

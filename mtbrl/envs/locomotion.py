@@ -55,11 +55,8 @@ class HalfCheetahVelEnv(TaskEnvMixin, HalfCheetahEnv):
             "reward_forward": -abs(velocity - self._goal_velocity),
             "reward_ctrl": -self.control_cost(action),
         }
-        info = {"x_position": self.data.qpos[0], "x_velocity": velocity, "velocity": velocity,
-                "goal_velocity": self._goal_velocity, **terms}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), sum(terms.values()), False, False, info
+        return self._finish(terms, {"x_position": self.data.qpos[0], "x_velocity": velocity,
+                                    "velocity": velocity, "goal_velocity": self._goal_velocity})
 
 
 class _AntTaskEnv(TaskEnvMixin, AntEnv):
@@ -98,11 +95,7 @@ class AntDirEnv(_AntTaskEnv):
             "reward_contact": -self.contact_cost,
             "reward_survive": 1.0,
         }
-        info = {"x_position": self.data.qpos[0], "y_position": self.data.qpos[1],
-                "x_velocity": xy_velocity[0], "y_velocity": xy_velocity[1], **terms}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), sum(terms.values()), not self.is_healthy, False, info
+        return self._finish(terms, self._planar_info(xy_velocity), not self.is_healthy)
 
 
 class AntGoalEnv(_AntTaskEnv):
@@ -132,12 +125,7 @@ class AntGoalEnv(_AntTaskEnv):
             "reward_ctrl": -self.control_cost(action),
             "reward_contact": -self.contact_cost,
         }
-        info = {"x_position": self.data.qpos[0], "y_position": self.data.qpos[1],
-                "x_velocity": xy_velocity[0], "y_velocity": xy_velocity[1],
-                "goal_distance": goal_distance, **terms}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), sum(terms.values()), False, False, info
+        return self._finish(terms, {**self._planar_info(xy_velocity), "goal_distance": goal_distance})
 
 
 class HumanoidDirEnv(TaskEnvMixin, HumanoidEnv):
@@ -178,11 +166,7 @@ class HumanoidDirEnv(TaskEnvMixin, HumanoidEnv):
             "reward_contact": -float(self.contact_cost),
             "reward_survive": 5.0,
         }
-        info = {"x_position": self.data.qpos[0], "y_position": self.data.qpos[1],
-                "x_velocity": xy_velocity[0], "y_velocity": xy_velocity[1], **terms}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), sum(terms.values()), not self.is_healthy, False, info
+        return self._finish(terms, self._planar_info(xy_velocity), not self.is_healthy)
 
 
 class HumanoidDirMEnv(HumanoidDirEnv):
@@ -230,7 +214,5 @@ class WalkerParamEnv(TaskEnvMixin, Walker2dEnv):
             "reward_ctrl": -self.control_cost(action),
             "reward_survive": 1.0,
         }
-        info = {"x_position": self.data.qpos[0], "x_velocity": x_velocity, **terms}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), sum(terms.values()), not self.is_healthy, False, info
+        return self._finish(terms, {"x_position": self.data.qpos[0], "x_velocity": x_velocity},
+                            not self.is_healthy)

@@ -191,6 +191,16 @@ class TaskEnvMixin:
     def _apply_task(self) -> None:
         raise NotImplementedError
 
+    def _finish(self, terms: dict, info: dict, terminated: bool = False):
+        """The step's return: reward = the sum of its named terms, all of them also in ``info``."""
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), float(sum(terms.values())), terminated, False, {**info, **terms}
+
+    def _planar_info(self, xy_velocity) -> dict:
+        return {"x_position": self.data.qpos[0], "y_position": self.data.qpos[1],
+                "x_velocity": xy_velocity[0], "y_velocity": xy_velocity[1]}
+
     @property
     def task(self) -> float | list[float] | dict[str, list]:
         """The current task in JSON form (a copy)."""

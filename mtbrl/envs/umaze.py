@@ -49,12 +49,8 @@ class UmazeGoalEnv(TaskEnvMixin, MujocoEnv, utils.EzPickle):
     def step(self, action):
         self.set_state(self.data.qpos, np.clip(self.data.qvel, -5.0, 5.0))
         self.do_simulation(action, self.frame_skip)
-        observation = self._get_obs()
-        distance = float(np.linalg.norm(observation[:2] - self._goal))
-        info = {"reward_goal": np.exp(-distance), "distance": distance}
-        if self.render_mode == "human":
-            self.render()
-        return observation, info["reward_goal"], False, False, info
+        distance = float(np.linalg.norm(self._get_obs()[:2] - self._goal))
+        return self._finish({"reward_goal": float(np.exp(-distance))}, {"distance": distance})
 
     def reset_model(self) -> np.ndarray:
         qpos = np.array([2.0, 3.0]) + self.np_random.uniform(-0.1, 0.1, size=self.model.nq)

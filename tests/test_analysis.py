@@ -115,7 +115,7 @@ def test_figure_with_absent_methods_raises_naming_them(tmp_path):
         plot_figure("transfer", rows, tmp_path)
     assert not list(tmp_path.glob("*.png"))  # never an incomplete figure
     made = make_figures(rows, tmp_path)  # reports, does not raise
-    assert set(made.skipped) == {"main_comparison", "ablations", "triplet_margin",
+    assert set(made.skipped) == {"main_comparison", "ablations", "quickstart", "triplet_margin",
                                  "reward_ensemble", "transfer", "runtime"}
     assert "pearl" in made.skipped["main_comparison"]
 
@@ -165,7 +165,7 @@ def test_plot_command(tmp_path, capsys):
         plot([str(results), "--figure", "main_comparison"])
     plot([str(results)])
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 6 and all(": skipped: " in line for line in lines)
+    assert len(lines) == 7 and all(": skipped: " in line for line in lines)
     assert lines[-1].startswith("runtime: skipped: ") and "trials.parquet" in lines[-1]
 
 
@@ -214,8 +214,6 @@ def test_notebook_runs_on_a_real_sweep(notebook, tiny_all_results, tmp_path, mon
     from nbclient import NotebookClient
 
     python3_kernel()
-    if notebook == "transfer":
-        xfail_if_transfer_trials_failed(tiny_all_results)
     out = tmp_path / "figures"
     monkeypatch.setenv("MTBRL_RESULTS", str(tiny_all_results))
     monkeypatch.setenv("MTBRL_FIGURES", str(out))
@@ -240,21 +238,9 @@ def test_notebook_runs_on_a_real_sweep(notebook, tiny_all_results, tmp_path, mon
         assert "Table 10" in (out / "runtime.md").read_text()
 
 
-def xfail_if_transfer_trials_failed(results: Path) -> None:
-    """The transfer notebook needs the sweep's transfer trials: if they failed (a pipeline
-    problem, not the notebook's), say so and why instead of a misleading notebook error."""
-    trials = pd.read_parquet(results / "trials.parquet")
-    failed = trials[(trials["kind"] == "transfer") & (trials["status"] == "ERROR")]
-    if not (load_results(results)["kind"] == "transfer").any() and len(failed):
-        error = Path(failed["error"].iloc[0])
-        lines = error.read_text().splitlines() if error.exists() else [str(error)]
-        why = next((line for line in reversed(lines) if "Error:" in line), lines[-1])
-        pytest.xfail(f"tiny_all's {len(failed)} transfer trials failed in the sweep: {why[:300]}")
-
-
 def test_plot_command_on_a_real_sweep(tiny_all_results, tmp_path, capsys):
     plot([str(tiny_all_results), "--out", str(tmp_path)])
     lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.strip().splitlines())
-    for name in ("main_comparison", "ablations", "triplet_margin"):
+    for name in ("main_comparison", "ablations", "quickstart", "triplet_margin"):
         assert lines[name] == str(tmp_path / f"{name}.png")
     assert lines["runtime"] == str(tmp_path / "runtime.md")

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import torch
 
-from mtbrl.config import ExperimentConfig, from_dict, to_dict
+from mtbrl.config import ExperimentConfig, dump_yaml, from_dict, to_dict
 from mtbrl.errors import TrainingError
+from mtbrl.fileio import write_atomic_text
 from mtbrl.pipeline import results
 from mtbrl.pipeline.artifacts import load_torch, save_torch
 from mtbrl.pipeline.distributed import (average_gradients, broadcast_parameters, gather_objects,
@@ -101,9 +102,6 @@ def stage2_loop(config: dict, session) -> None:
             start_epoch, wall_before = state["epoch"] + 1, state["wall_s"]
     run_dir = Path(config["run_dir"])
     if rank == 0:
-        from mtbrl.config import dump_yaml
-        from mtbrl.data import write_atomic_text
-
         write_atomic_text(run_dir / "config.yaml", dump_yaml(cfg))
     table = run_dir / "metrics.parquet"
     ident = config["identity"]

@@ -68,10 +68,52 @@ def test_every_shipped_sweep_file_validates():
     assert load_sweep(REPO / "tune_configs" / "ablations.yaml").seeds == [0, 1, 2]
 
 
+def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):
+    from ray.tune.search.sample import Categorical, Float, LogUniform, Uniform
+
+    from mtbrl.pipeline.sweep import tune_domain
+
+    sweep = write_yaml(tmp_path / "sampled.yaml", {**TINY, "num_samples": 4, "grid": {
+        "method": {"choice": ["full", "neither"]}, "distill.margin": {"uniform": [0.5, 4.0]},
+        "distill.lr": {"loguniform": [1.0e-4, 1.0e-3]}, "distill.beta": 0.2}})
+    spec = load_sweep(sweep)
+    domains = {k: tune_domain(v) for k, v in spec.sampled().items()}
+    assert set(domains) == {"method", "distill.margin", "distill.lr"}
+    assert isinstance(domains["method"], Categorical) and domains["method"].categories == ["full", "neither"]
+    margin, lr = domains["distill.margin"], domains["distill.lr"]
+    assert isinstance(margin, Float) and isinstance(margin.get_sampler(), Uniform)
+    assert (margin.lower, margin.upper) == (0.5, 4.0)
+    assert isinstance(lr.get_sampler(), LogUniform) and (lr.lower, lr.upper) == (1.0e-4, 1.0e-3)
+    assert tune_domain({"grid_search": [1, 2]}) == {"grid_search": [1, 2]}
+    assert tune_domain(0.2) == 0.2
+    assert all(c.distill.beta == 0.2 for c in spec.trial_configs())  # fixed values are overrides
+    message = r"sampled\.yaml: grid\.distill\.margin\.uniform needs a list \[low, high\]"
+    with pytest.raises(ConfigError, match=message):
+        load_sweep(write_yaml(tmp_path / "sampled.yaml", {**TINY, "grid": {
+            "distill.margin": {"uniform": [0.5]}}}))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_results_callback_unpickled_from_an_older_version_still_works(tmp_path):
+    """Tune restores the pickled callback on resume; one pickled by an older mtbrl (no `show`,
+    no `total`, a stale trials cache) gets the defaults and rereads trials.parquet."""
+    import pickle
+
+    from mtbrl.pipeline.tune_job import ResultsCallback
+
+    callback = ResultsCallback(tmp_path, "old", show=False, total=4)
+    callback.trials = {"stale": {}}
+    for name in ("show", "total"):
+        del callback.__dict__[name]
+    restored = pickle.loads(pickle.dumps(callback))
+    assert (restored.show, restored.total, restored.trials) == (True, None, None)
+    assert restored.out == tmp_path and restored.experiment == "old"
+    assert restored._load() == {}
 
 
 def test_tiny_sweep_on_a_separately_started_cluster(tiny_data, tiny_teachers, tiny_root, tmp_path):
@@ -133,6 +175,10 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
     trials = pq.read_table(table).to_pylist()
     assert any(t["status"] != "TERMINATED" for t in trials) or len(trials) < 4, \
         "at least one trial was unfinished at the kill"
+    metrics_path = table.parent / "metrics.parquet"
+    reported = {(r["trial_id"], r["epoch"], r["task_index"]): r["wall_s"]
+                for r in pq.read_table(metrics_path).to_pylist()
+                if r["trial_id"] not in finished_before}  # epochs of unfinished trials
     time.sleep(2)
     out = subprocess.run(command + ["--resume"], env=ENV, capture_output=True, text=True, timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -144,4 +190,21 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
         assert len(starts) == 1, f"{name} finished before the kill and was not trained again"
     metrics = pq.read_table(tiny_root / "results" / "resumable" / "metrics.parquet").to_pandas()
     assert len(metrics) == len(metrics.drop_duplicates(["trial_id", "epoch", "task_index"]))
+    after = {(r.trial_id, r.epoch, r.task_index): r.wall_s for r in metrics.itertuples()}
+    last = {}
+    for trial_id, epoch, _ in reported:
+        last[trial_id] = max(epoch, last.get(trial_id, -1))
+    kept = {k: v for k, v in reported.items() if k[1] < last[k[0]]}  # the last may be redone
+    assert all(after[k] == v for k, v in kept.items()), \
+        "unfinished trials continued from their last checkpoint: earlier epochs were not redone"
     assert len(metrics) == 4 * 3 * 2
+    status = subprocess.run([sys.executable, "-m", "mtbrl.cli", "status", str(table.parent)],
+                            env=ENV, capture_output=True, text=True, timeout=60)
+    assert status.returncode == 0, status.stderr
+    assert status.stdout.splitlines()[0] == "resumable: 4 trials — 4 terminated"
+    assert sum(t in status.stdout for t in trials.trial_id) == 4  # every trial ranked (top 5)
+    missing = subprocess.run([sys.executable, "-m", "mtbrl.cli", "status", str(tmp_path)],
+                             env=ENV, capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2
+    assert missing.stderr.strip() == (f"mtbrl: error: {tmp_path}/trials.parquet: no trials table; "
+                                      f"is {tmp_path} the results folder of a sweep?")

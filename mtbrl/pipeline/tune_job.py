@@ -148,9 +148,14 @@ class ResultsCallback(tune.Callback):
     """Driver side: upserts every reported row into metrics.parquet and keeps trials.parquet,
     both rewritten atomically on each event (a crash never leaves a half-written table)."""
 
-    def __init__(self, out: str | Path, experiment: str, show: bool = True):
-        self.out, self.experiment, self.show = Path(out), experiment, show
+    def __init__(self, out: str | Path, experiment: str, show: bool = True, total: int | None = None):
+        self.out, self.experiment, self.show, self.total = Path(out), experiment, show, total
         self.trials: dict[str, dict] | None = None
+
+    def __setstate__(self, state: dict) -> None:
+        """Tune pickles the callback with the experiment and unpickles it on `resume`: fill in the
+        settings an older mtbrl did not have, and read the trials table afresh from disk."""
+        self.__dict__.update({"show": True, "total": None, **state, "trials": None})
 
     def on_trial_start(self, iteration, trials, trial, **info):
         self._record(trial, "RUNNING")
@@ -163,9 +168,10 @@ class ResultsCallback(tune.Callback):
         if self.show:
             ret = row.get("final_return")
             done = sum(t["status"] == "TERMINATED" for t in self.trials.values())
-            print(f"  trial {row['trial_id']} finished ({done}/{len(trials)}): "
+            total = self.total or len(trials)  # Tune creates trials lazily
+            print(f"  trial {row['trial_id']} finished ({done}/{total}): "
                   f"final test return {ret:.1f}" if ret is not None else
-                  f"  trial {row['trial_id']} finished ({done}/{len(trials)})", flush=True)
+                  f"  trial {row['trial_id']} finished ({done}/{total})", flush=True)
 
     def on_trial_error(self, iteration, trials, trial, **info):
         row = self._record(trial, "ERROR", error=str(getattr(trial, "error_file", "") or "error"))
@@ -229,6 +235,8 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
     per_trial = 1 if in_process else workers
     limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
     restoring = resume and tune.Tuner.can_restore(path)
+    # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
+    os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if restoring:
         tuner = tune.Tuner.restore(path, trainable, resume_unfinished=True, resume_errored=True)
     else:
@@ -243,7 +251,8 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
             trainable, param_space=param_space,
             tune_config=tune.TuneConfig(num_samples=spec.num_samples, max_concurrent_trials=limit),
             run_config=tune.RunConfig(name=spec.experiment, storage_path=storage,
-                                      callbacks=[ResultsCallback(str(out), spec.experiment, show)],
+                                      callbacks=[ResultsCallback(str(out), spec.experiment, show,
+                                                                 len(spec.trial_configs()))],
                                       failure_config=tune.FailureConfig(max_failures=1),
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                                       verbose=0))

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from mtbrl.fileio import atomic_path, write_atomic_text
+
 RUN = ("seed", "data_seed")  # one run of a configuration: its stage-2 seed and its data seed
 BY = ("distribution", "method")
 METHODS = ("full", "contextual_bcq", "pearl", "no_relabelling", "no_triplet", "neither",
@@ -128,8 +130,9 @@ def write_runtime(table: pd.DataFrame, out_dir: str | Path) -> tuple[Path, Path]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     md, csv = out_dir / "runtime.md", out_dir / "runtime.csv"
-    table.to_csv(csv, index=False)
-    md.write_text("\n\n".join([
+    with atomic_path(csv) as tmp:
+        table.to_csv(tmp, index=False)
+    write_atomic_text(md, "\n\n".join([
         "# Runtime per experiment (Table 10), hours",
         "## The trial's own training only (stage 2, or the transfer runs)",
         to_markdown(_layout(table, "wall_h")),

@@ -20,6 +20,7 @@ from matplotlib.ticker import MaxNLocator
 from mtbrl.analysis.aggregate import learning_curves, runtime_table, write_runtime
 from mtbrl.analysis.load import load_results, load_trials
 from mtbrl.errors import ConfigError, DataError
+from mtbrl.fileio import atomic_path, write_atomic_text
 
 BASE_PARAMS = {"distribution", "seed", "data_seed", "method"}
 CHECKED = ("preset", "margin", "reward_threshold", "next_state_threshold", "reward_members",
@@ -235,8 +236,9 @@ def plot_figure(name: str, results, out_dir: str | Path, window: int | None = 30
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{name}.png"
-    fig.savefig(path, dpi=120)
-    (out_dir / f"{name}.legend.json").write_text(json.dumps(
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    write_atomic_text(out_dir / f"{name}.legend.json", json.dumps(
         {"figure": name, "labels": labels, "values": list(values), "distributions": dists,
          "xlabel": xlabel, "ylabel": ylabel, "seeds": seeds, "window": window,
          "include_current": include_current}, indent=1))

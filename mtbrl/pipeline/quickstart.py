@@ -10,24 +10,31 @@ from pathlib import Path
 import numpy as np
 
 from mtbrl.errors import ConfigError
+from mtbrl.fileio import write_atomic_text
 
 
-def random_policy_returns(distribution: str, tasks: list, episodes: int = 1, seed: int = 0) -> list[float]:
-    """The reference every table needs: uniform random actions on each evaluation task."""
+def reference_returns(distribution: str, tasks: list, policy: str = "random", episodes: int = 1,
+                      seed: int = 0) -> list[float]:
+    """What every table needs beside the learners, per evaluation task: uniform random actions
+    (`random`) or standing still (`zero`: the zero action, what a policy that learnt nothing does)."""
     from mtbrl.algos.online import rollout
     from mtbrl.envs import make_env
 
+    if policy not in ("random", "zero"):
+        raise ValueError(f"reference policy must be 'random' or 'zero', got {policy!r}")
     out = []
     for i, task in enumerate(tasks):
         env = make_env(distribution, task=task)
         env.action_space.seed(seed + i)
-        out.append(float(np.mean(rollout(env, lambda o, e=env: e.action_space.sample(), episodes,
-                                         seed=seed + i))))
+        act = ((lambda o, e=env: e.action_space.sample()) if policy == "random"
+               else (lambda o, e=env: np.zeros(e.action_space.shape, e.action_space.dtype)))
+        out.append(float(np.mean(rollout(env, act, episodes, seed=seed + i))))
     return out
 
 
-def final_table(metrics, random_returns: list[float]) -> str:
-    """Markdown: per method, the last evaluation's mean test return (episodes 3-5) and episode 1."""
+def final_table(metrics, references: dict[str, list[float]]) -> str:
+    """Markdown: per method, the last evaluation's mean test return (episodes 3-5) and episode 1;
+    then one row per reference policy (name -> its return on each test task)."""
     rows = metrics[(metrics["kind"] == "stage2") & (metrics["task_index"] >= 0)]
     lines = ["| method | seeds | test return (episodes 3-5) | episode 1 | epochs |",
              "|---|---|---|---|---|"]
@@ -37,7 +44,8 @@ def final_table(metrics, random_returns: list[float]) -> str:
         first = last["first_episode_return"].mean()
         lines.append(f"| {method} | {len(per_seed)} | {per_seed.mean():.1f} ± {per_seed.std(ddof=0):.1f} "
                      f"| {first:.1f} | {int(last['epoch'].max()) + 1} |")
-    lines.append(f"| random policy | - | {np.mean(random_returns):.1f} | - | - |")
+    for name, returns in references.items():
+        lines.append(f"| {name} | - | {np.mean(returns):.1f} | - | - |")
     return "\n".join(lines)
 
 
@@ -76,8 +84,11 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
         print(f"      {name}: {path}")
     print(f"[4/4] test returns on {cfg.distribution}'s test tasks", flush=True)
     metrics = pd.read_parquet(out / "metrics.parquet")
-    table = final_table(metrics, random_policy_returns(cfg.distribution, evaluation_tasks(cfg)))
-    (out / "final_table.md").write_text(table + "\n")
+    tasks = evaluation_tasks(cfg)
+    table = final_table(metrics, {
+        "random policy": reference_returns(cfg.distribution, tasks, "random"),
+        "zero action (standing still)": reference_returns(cfg.distribution, tasks, "zero")})
+    write_atomic_text(out / "final_table.md", table + "\n")
     print(table)
     print(f"quickstart finished in {(time.time() - start) / 60:.1f} min; results in {out}")
     return table

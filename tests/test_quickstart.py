@@ -1,0 +1,76 @@
+"""`mtbrl quickstart` on the tiny preset: a line per stage, the final table with a random row, the
+figures, and a second run that resumes (finds every trial finished, trains nothing again)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from mtbrl.errors import ConfigError
+from mtbrl.pipeline.quickstart import final_table, reference_returns, run_quickstart
+from mtbrl.pipeline.tune_job import TRIAL_STARTS
+
+
+def test_final_table_by_hand():
+    rows = []
+    for seed, ret in ((0, -10.0), (1, -20.0)):
+        for epoch in (0, 1):
+            for task in (0, 1):
+                rows.append({"kind": "stage2", "method": "full", "trial_id": f"t{seed}", "seed": seed,
+                             "epoch": epoch, "task_index": task, "return": ret * (epoch + 1) + task,
+                             "first_episode_return": -100.0})
+    rows.append({"kind": "stage2", "method": "full", "trial_id": "t0", "seed": 0, "epoch": 1,
+                 "task_index": -1, "return": np.nan, "first_episode_return": np.nan})
+    table = final_table(pd.DataFrame(rows), {"random policy": [-50.0, -70.0],
+                                             "zero action": [-40.0, -42.0]}).splitlines()
+    # last epoch: seed 0 -> mean(-20, -19) = -19.5, seed 1 -> mean(-40, -39) = -39.5
+    assert table[2] == "| full | 2 | -29.5 ± 10.0 | -100.0 | 2 |"
+    assert table[3] == "| random policy | - | -60.0 | - | - |"
+    assert table[4] == "| zero action | - | -41.0 | - | - |"
+
+
+def test_reference_policies_are_seeded_and_per_task():
+    a = reference_returns("HalfCheetahVel", [0.5, 2.5], "random", seed=3)
+    assert a == reference_returns("HalfCheetahVel", [0.5, 2.5], "random", seed=3) and len(a) == 2
+    assert a[1] < a[0] < 0  # a faster goal costs more
+    zero = reference_returns("HalfCheetahVel", [0.5, 2.5], "zero")
+    # standing still: -|0 - g| per step, no control cost, over the horizon (SPEC: -1000 g in all)
+    assert zero == pytest.approx([-0.5 * 1000, -2.5 * 1000], rel=0.02)
+    assert zero[0] > a[0] and zero[1] > a[1]
+    with pytest.raises(ValueError, match="reference policy must be 'random' or 'zero'"):
+        reference_returns("HalfCheetahVel", [0.5], "expert")
+
+
+def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_teachers, tiny_root,
+                                               tmp_path, capsys):
+    sweep = tmp_path / "qs.yaml"
+    sweep.write_text(yaml.safe_dump({
+        "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
+        "set": {"stage2.epochs": 2},
+        "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
+    table = run_quickstart(tiny_root, sweep)
+    out = capsys.readouterr().out
+    for stage in ("[1/4] stages 0-1", "[2/4] stage 2: full, contextual_bcq, neither",
+                  "[3/4] figures", "[4/4] test returns", "quickstart finished in"):
+        assert stage in out
+    methods = [line.split("|")[1].strip() for line in table.splitlines()[2:]]
+    assert methods == ["full", "contextual_bcq", "neither", "random policy",
+                       "zero action (standing still)"]
+    results = tiny_root / "results" / "qs_tiny"
+    assert (results / "final_table.md").read_text() == table + "\n"
+    png = results / "figures" / "quickstart.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    runs = tiny_root / "runs" / "sweeps" / "qs_tiny"
+    starts = {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")}
+    assert len(starts) == 3
+    again = run_quickstart(tiny_root, sweep)
+    assert again == table
+    assert {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")} == starts, \
+        "the second run resumed: no trial started again"
+
+
+def test_quickstart_names_a_missing_sweep_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"qs\.yaml: quickstart sweep file not found"):
+        run_quickstart(tmp_path, tmp_path / "qs.yaml")

@@ -116,31 +116,17 @@ def test_save_load_is_identical(method, tmp_path):
 
 def test_contextual_bcq_encoder_learns_from_the_td_loss():
     algo = contextual()
-    bcq = algo.bcq
-    obs, act, rew, nxt, term = algo.streams.sample(8)
-    context = algo.streams.sample(16).context()
-    z = algo.encoder(context).mean[:, None].expand(K, 8, -1)
-    flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
-    loss = bcq.critic_loss(flat(torch.cat([obs, z], -1)), flat(act), flat(rew),
-                           flat(torch.cat([nxt, z.detach()], -1)), flat(term))
-    grads = torch.autograd.grad(loss, list(algo.encoder.parameters()), allow_unused=True)
-    assert any(g is not None and g.abs().sum() > 0 for g in grads)
+    assert not algo.cfg.vae_trains_encoder  # Alg. 7 line 14: the TD loss is the only path to phi
+    before = [p.detach().clone() for p in algo.encoder.parameters()]
+    algo.train_step()
+    moved = [not torch.equal(b, p) for b, p in zip(before, algo.encoder.parameters())]
+    assert all(moved), "every encoder tensor is updated by the TD loss of a real train_step"
 
 
 def test_full_model_g_and_xi_do_not_push_gradients_into_z():
     algo = distill("full")
     students = algo.students
-    z = torch.randn(K, 3, requires_grad=True)
-    obs = torch.randn(K, 16, OBS)
-    zz = z[:, None].expand(K, 16, -1)
-    nu = torch.randn(K, 16, 2 * ACT)
-    g_out = students.generate(obs, nu, zz.detach())
-    xi_out = students.perturbation(obs, torch.randn(K, 16, ACT), zz.detach())
-    (g_out.sum() + xi_out.sum()).backward()
-    assert z.grad is None  # Eq. 15-16: stop-gradient on z
-    students.q(obs, torch.randn(K, 16, ACT), zz).sum().backward()
-    assert z.grad is not None and z.grad.abs().sum() > 0  # Eq. 14: Q_D trains the encoder
-    # and in the real losses of a step: L_G and L_xi give the encoder no gradient, L_Q does
+    # in the real losses of a step (Eq. 14-16): L_G and L_xi give the encoder no gradient, L_Q does
     posterior, _, _ = algo._relabelled_context()
     losses = algo._distillation_losses(posterior)
     params = list(students.encoder.parameters())

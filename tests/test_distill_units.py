@@ -132,6 +132,27 @@ def test_relabelled_rewards_are_the_ensemble_mean_and_rejections_exactly_above_t
     assert 0 < accepted.sum() < accepted.numel()
 
 
+def test_next_state_relabelling_uses_the_ensemble_mean_and_both_thresholds():
+    """WalkerParam (Alg. 3 with dynamics): s' relabelled by the next-state ensemble's mean; a
+    transition passes only where the reward std and the mean next-state std are both small."""
+    torch.manual_seed(1)
+    cfg = EnsembleConfig(members=4, hidden=(8,))
+    rewards = [PredictionEnsemble(3, 2, "reward", cfg) for _ in range(2)]
+    nexts = [PredictionEnsemble(3, 2, "next_state", cfg) for _ in range(2)]
+    relabeller = Relabeller(rewards, nexts)
+    obs, act, nxt = torch.randn(60, 3), torch.randn(60, 2), torch.randn(60, 3)
+    r_std = torch.stack([e.mean_std(obs, act)[1][:, 0] for e in rewards])
+    s_std = torch.stack([e.mean_std(obs, act)[1].mean(-1) for e in nexts])
+    rt, nt = r_std.quantile(0.7).item(), s_std.quantile(0.5).item()
+    reward, new_next, accepted = relabeller(obs, act, nxt, rt, nt)
+    for i in range(2):
+        torch.testing.assert_close(new_next[i], nexts[i].mean_std(obs, act)[0])
+        torch.testing.assert_close(reward[i], rewards[i].mean_std(obs, act)[0])
+    assert torch.equal(accepted, (r_std < rt) & (s_std < nt))
+    only_reward = (r_std < rt) & ~(s_std < nt)
+    assert only_reward.any() and not accepted[only_reward].any()  # the dynamics test rejects some
+
+
 class RecordingPolicy:
     """Stub policy: records the posterior it was given per episode and acts with zeros."""
 

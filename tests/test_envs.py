@@ -407,3 +407,16 @@ def test_sample_tasks_deterministic_and_in_range(name, ood):
             u = np.abs(np.log(value[mask] / default[mask]) / math.log(1.3 if key == "dof_damping" else 1.5))
             np.testing.assert_array_equal(value[~mask], 0.0)
             assert np.all((u >= 2 - 1e-9) & (u <= 3 + 1e-9)) if ood else np.all(u <= 2 + 1e-9)
+
+
+def test_mtbrl_envs_lists_every_distribution(capsys):
+    from mtbrl.cli import main
+
+    assert main(["envs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = {line.split()[0]: line.split() for line in lines[2:]}
+    assert set(rows) == set(NAMES)
+    for name in NAMES:
+        obs, act, horizon = map(int, rows[name][1:4])
+        assert (obs, act) == DIMS[name] and horizon > 0
+        assert tuple(map(int, rows[name][-3:])) == COUNTS[name]

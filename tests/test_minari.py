@@ -6,14 +6,13 @@ import subprocess
 import sys
 import warnings
 
+import minari  # the dev extra installs it: a broken install fails here instead of skipping
 import numpy as np
 import pytest
 
-minari = pytest.importorskip("minari")
-
-from mtbrl.data import read_task_batch, write_task_batch  # noqa: E402
-from mtbrl.data.minari_io import export_minari, import_minari  # noqa: E402
-from mtbrl.errors import DataError  # noqa: E402
+from mtbrl.data import read_task_batch, write_task_batch
+from mtbrl.data.minari_io import export_minari, import_minari
+from mtbrl.errors import DataError
 
 COLUMNS = ("obs", "action", "reward", "next_obs", "terminal", "truncated", "episode", "step")
 

@@ -3,6 +3,7 @@ kill, and 2-worker gradients equal to 1-worker ones."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from mtbrl.pipeline import results
 from mtbrl.pipeline.artifacts import load_torch
 from mtbrl.pipeline.stages import Stages
 from mtbrl.pipeline.train_job import first_step_gradients, run_stage2
@@ -25,6 +27,15 @@ def stages(tiny_data, tiny_teachers):
 
 def checkpoints(run_dir: Path) -> list[Path]:
     return sorted(p for p in (run_dir / "train").glob("checkpoint_*") if p.is_dir())
+
+
+def registered_epochs(snapshot: Path) -> list[int]:
+    """The epochs of the checkpoints Ray Train's manager has registered (what a restart resumes)."""
+    try:
+        state = json.loads(snapshot.read_text())
+    except (OSError, ValueError):  # not written yet, or being replaced
+        return []
+    return sorted(r["metrics"]["epoch"] for r in state.get("checkpoint_results", []))
 
 
 def latest_state(run_dir: Path) -> dict:
@@ -54,7 +65,7 @@ from mtbrl.pipeline.stages import ensure_stages
 from mtbrl.pipeline.train_job import run_stage2
 ensure_ray(address=sys.argv[1])
 cfg = load_preset("tiny", "HalfCheetahVel").replace(
-    {"stage2.epochs": 3, "stage2.steps_per_epoch": 60, "stage2.num_workers": 2})
+    {"stage2.epochs": 4, "stage2.steps_per_epoch": 60, "stage2.num_workers": 2})
 stages = ensure_stages(cfg, sys.argv[2], show=False)
 run_stage2(cfg, sys.argv[2], sys.argv[3], stages, show=False)
 """
@@ -62,30 +73,45 @@ run_stage2(cfg, sys.argv[2], sys.argv[3], stages, show=False)
 
 def test_two_worker_run_killed_after_epoch_one_resumes_exactly(stages, tiny_cfg, tiny_root,
                                                                 tmp_path, ray_session):
-    cfg = tiny_cfg.replace({"stage2.epochs": 3, "stage2.steps_per_epoch": 60,
+    cfg = tiny_cfg.replace({"stage2.epochs": 4, "stage2.steps_per_epoch": 60,
                             "stage2.num_workers": 2})
     killed = tmp_path / "killed"
     address = ray_session.get_runtime_context().gcs_address
     proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, address, str(tiny_root), str(killed)],
                             env={**os.environ, "PYTHONPATH": os.getcwd()})
+    # Train resumes from the checkpoints its manager has registered (its snapshot file); a
+    # checkpoint folder written but not yet registered when the driver dies is redone
+    snapshot = killed / "train" / "checkpoint_manager_snapshot.json"
     deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if (killed / "train").exists() and checkpoints(killed):
-            break
-        time.sleep(0.1)
+    registered: list[int] = []
+    while time.time() < deadline and proc.poll() is None and not registered:
+        registered = registered_epochs(snapshot)
+        time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert latest_state(killed)["epoch"] == 0, "killed after the first epoch's checkpoint"
+    registered = registered_epochs(snapshot)
+    assert registered and max(registered) < 3, f"killed mid-run after a checkpoint: {registered}"
+    resumed_from = max(registered)
+    before = {(r["epoch"], r["task_index"]): r["wall_s"]
+              for r in results.read_results(killed / "metrics.parquet").to_pylist()
+              if r["epoch"] <= resumed_from}
+    assert {e for e, _ in before} == set(range(resumed_from + 1))
     time.sleep(2)  # let Ray reap the dead driver's workers
     rows = run_stage2(cfg, tiny_root, killed, stages, show=False)
-    assert sorted({r["epoch"] for r in rows}) == [0, 1, 2]
+    assert sorted({r["epoch"] for r in rows}) == [0, 1, 2, 3]
+    after = {(r["epoch"], r["task_index"]): r["wall_s"] for r in rows}
+    assert all(after[k] == v for k, v in before.items()), "registered epochs were not trained again"
+    assert min(after[k] for k in after if k[0] == 3) > max(before.values()), "the clock goes on"
     keys = [(r["epoch"], r["task_index"]) for r in rows]
     assert len(keys) == len(set(keys)), "no duplicated rows after the resume"
     straight = tmp_path / "straight"
-    run_stage2(cfg, tiny_root, straight, stages, show=False)
+    straight_rows = run_stage2(cfg, tiny_root, straight, stages, show=False)
+    loss = {r["epoch"]: r["loss"] for r in straight_rows}
+    assert loss[3] < loss[0], "2 workers: the loss falls"
+    assert len(checkpoints(straight)) == 2 and latest_state(straight)["epoch"] == 3
     a, b = latest_state(killed), latest_state(straight)
-    assert a["epoch"] == b["epoch"] == 2
-    assert a["algo"]["steps"] == b["algo"]["steps"] == 180
+    assert a["epoch"] == b["epoch"] == 3
+    assert a["algo"]["steps"] == b["algo"]["steps"] == 240
     for name, tensor in a["algo"]["students"].items():
         torch.testing.assert_close(tensor, b["algo"]["students"][name], rtol=0, atol=0)
 

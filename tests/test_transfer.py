@@ -1,0 +1,92 @@
+"""Alg. 8-9 contract tests on tiny networks and a real HalfCheetahVel task: both critics start as
+Q_D(., ., z), the maximum-likelihood fit of the collected actions improves, and the three transfer
+methods share one environment-step axis."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from mtbrl.algos.evaluate import PriorMeanPolicy
+from mtbrl.algos.policy import Students
+from mtbrl.algos.transfer import METHODS, collect_with_policy, imitate, make_agent, transfer_run
+from mtbrl.config import DistillConfig, SACConfig, TransferConfig
+from mtbrl.envs import make_env
+
+OBS, ACT, LATENT = 5, 2, 3
+Q_HIDDEN = (32, 32)
+
+
+def students(obs_dim=OBS, act_dim=ACT) -> Students:
+    torch.manual_seed(0)
+    cfg = DistillConfig(latent_dim=LATENT, encoder_hidden=(16,), q_hidden=Q_HIDDEN, g_hidden=(16,),
+                        xi_hidden=(16,))
+    return Students(obs_dim, act_dim, 1.0, cfg)
+
+
+def tiny_transfer(**kw) -> TransferConfig:
+    sac = SACConfig(policy_hidden=(16,), q_hidden=Q_HIDDEN, batch_size=16,
+                    separate_critic_batches=True, policy_target_rate=0.1)
+    return dataclasses.replace(TransferConfig(imitation_transitions=60, imitation_steps=20,
+                                              env_steps=60, eval_every=30, sac=sac), **kw)
+
+
+def test_mbml_init_starts_both_critics_and_targets_from_q_d():
+    s = students()
+    z = torch.randn(LATENT)
+    agent = make_agent("mbml_init", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN, s, z)
+    obs, act = torch.randn(1, 8, OBS), torch.rand(1, 8, ACT) * 2 - 1
+    expected = s.q(obs[0], act[0], z.expand(8, -1))
+    with torch.no_grad():
+        for net in (agent.critic, agent.critic_target):
+            q = agent._q(net, obs, act)  # (1 member, 2 critics, 8, 1)
+            for twin in range(2):
+                torch.testing.assert_close(q[0, twin], expected, rtol=1e-5, atol=1e-6)
+    scratch = make_agent("sac_scratch", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN)
+    assert not scratch.cfg.separate_critic_batches and scratch.policy_target is None
+    variant = make_agent("sac_variant", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN)
+    assert variant.cfg.separate_critic_batches and variant.policy_target is not None
+    with pytest.raises(ValueError, match="transfer method must be one of"):
+        make_agent("bc", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN)
+
+
+def test_imitation_fits_the_collected_actions_and_sets_the_target_policy():
+    env = make_env("HalfCheetahVel", horizon=20)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    s = students(obs_dim, act_dim)
+    obs, actions, z = collect_with_policy(s, env, 50, seed=0)
+    assert obs.shape == (50, obs_dim) and actions.shape == (50, act_dim) and z.shape == (LATENT,)
+    agent = make_agent("mbml_init", obs_dim, act_dim, 1.0, tiny_transfer(), Q_HIDDEN, s, z)
+    curve = imitate(agent, obs, actions, 200, 32, torch.Generator().manual_seed(0))
+    assert np.mean(curve[-20:]) < np.mean(curve[:20]) - 0.5, (curve[:3], curve[-3:])
+    for p, q in zip(agent.policy.parameters(), agent.policy_target.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_three_methods_share_one_environment_step_axis():
+    env = make_env("HalfCheetahVel", horizon=20)
+    s = students(env.observation_space.shape[0], env.action_space.shape[0])
+    runs = {m: transfer_run(m, env, tiny_transfer(), Q_HIDDEN, seed=0, students=s) for m in METHODS}
+    axes = {m: r["env_steps"] for m, r in runs.items()}
+    assert all(axis == [0, 30, 60] for axis in axes.values()), axes
+    assert all(len(r["returns"]) == 3 and np.all(np.isfinite(r["returns"])) for r in runs.values())
+    assert runs["mbml_init"]["pre_training_env_steps"] == 60
+    assert runs["sac_scratch"]["pre_training_env_steps"] == 0
+    assert np.isfinite(runs["mbml_init"]["imitation_nll"])
+
+
+def test_prior_mean_policy_ignores_the_context():
+    s = students()
+    policy = PriorMeanPolicy(s)
+    context = torch.randn(30, 2 * OBS + ACT + 1)
+    assert not torch.allclose(s.infer(context).mean, torch.zeros(LATENT))
+    z = policy.infer(context)
+    torch.testing.assert_close(z.mean, torch.zeros(LATENT), rtol=0, atol=0)
+    torch.manual_seed(3)
+    a = policy.act(np.zeros(OBS, np.float32), z.mean)
+    torch.manual_seed(3)
+    b = s.act(np.zeros(OBS, np.float32), torch.zeros(LATENT))
+    np.testing.assert_array_equal(a, b)

@@ -5,7 +5,7 @@ one-hot instead of z (to take the encoder out of the question), with raw or stan
 observations; it prints the per-dimension MSE on held-out samples at a few step counts. A gait
 needs about 0.004 (a single-task fit at that error reproduces the teacher; at 0.006 it stands still).
 
-    python bench/fit_generator.py --root WORKSPACE [--preset quickstart] [--steps 4000]
+    python bench/fit_generator.py --root WORKSPACE [--preset quickstart] [--steps 4000] [--lr 1e-3]
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ def main() -> None:
     parser.add_argument("--preset", default="quickstart")
     parser.add_argument("--distribution", default="HalfCheetahVel")
     parser.add_argument("--steps", type=int, default=4000)
+    parser.add_argument("--lr", type=float, default=None, help="default: the preset's distill.lr")
+    parser.add_argument("--batch-size", type=int, default=None, help="per task; default: the preset's")
     parser.add_argument("--address", default=None, help="Ray cluster (default: a local one)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -57,7 +59,7 @@ def main() -> None:
         torch.manual_seed(0)
         generator = torch.Generator().manual_seed(0)
         net = MLP(store.obs_dim + teachers.latent_dim + k, cfg.distill.g_hidden, store.act_dim)
-        opt = adam(net.parameters(), cfg.distill.lr)
+        opt = adam(net.parameters(), args.lr or cfg.distill.lr)
         held_out = sample(torch.Generator().manual_seed(99), 256)
 
         def mse(obs, nu, a_hat):
@@ -66,7 +68,7 @@ def main() -> None:
             return (teachers.max_action * torch.tanh(net(x, nu, task)) - a_hat).square().mean()
 
         for step in range(1, args.steps + 1):
-            loss = mse(*sample(generator, cfg.distill.batch_size))
+            loss = mse(*sample(generator, args.batch_size or cfg.distill.batch_size))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -169,9 +169,8 @@ class ResultsCallback(tune.Callback):
             ret = row.get("final_return")
             done = sum(t["status"] == "TERMINATED" for t in self.trials.values())
             total = self.total or len(trials)  # Tune creates trials lazily
-            print(f"  trial {row['trial_id']} finished ({done}/{total}): "
-                  f"final test return {ret:.1f}" if ret is not None else
-                  f"  trial {row['trial_id']} finished ({done}/{total})", flush=True)
+            tail = "" if ret is None else f": final test return {ret:.1f}"
+            print(f"  trial {row['trial_id']} finished ({done}/{total}){tail}", flush=True)
 
     def on_trial_error(self, iteration, trials, trial, **info):
         row = self._record(trial, "ERROR", error=str(getattr(trial, "error_file", "") or "error"))
@@ -235,6 +234,7 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
     per_trial = 1 if in_process else workers
     limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
     restoring = resume and tune.Tuner.can_restore(path)
+    n_trials = len(spec.trial_configs())
     # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if restoring:
@@ -252,12 +252,12 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
             tune_config=tune.TuneConfig(num_samples=spec.num_samples, max_concurrent_trials=limit),
             run_config=tune.RunConfig(name=spec.experiment, storage_path=storage,
                                       callbacks=[ResultsCallback(str(out), spec.experiment, show,
-                                                                 len(spec.trial_configs()))],
+                                                                 n_trials)],
                                       failure_config=tune.FailureConfig(max_failures=1),
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                                       verbose=0))
     if show:
-        print(f"sweep {spec.experiment}: {len(spec.trial_configs())} trials, at most {limit} at a time"
+        print(f"sweep {spec.experiment}: {n_trials} trials, at most {limit} at a time"
               + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
     errors = [r for r in grid if r.error is not None]

@@ -19,6 +19,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from mtbrl.config import load_preset  # noqa: E402
+from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.nets import MLP, adam  # noqa: E402
 from mtbrl.pipeline.stage2 import build_algorithm  # noqa: E402
 from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
@@ -41,26 +42,25 @@ def main() -> None:
     k = len(keys)
     algo = build_algorithm(cfg, args.root, stages.data_dir, keys, list(range(k)))
     teachers, store = algo.teachers, algo.batches
-    obs_all = store.store.obs
-    mean, std = obs_all.mean(0), obs_all.std(0) + 1e-3
+    mean, std = store.store.obs.mean(0), store.store.obs.std(0) + 1e-3
     eye = torch.eye(k)
 
-    def sample(generator: torch.Generator, n: int):
-        idx = torch.stack([store.offsets[i] + torch.randint(int(store.sizes[i]), (n,), generator=generator)
-                           for i in range(k)])
-        obs = obs_all[idx]
-        nu = torch.randn(k, n, teachers.latent_dim, generator=generator).clamp(-0.5, 0.5)
+    def sample(streams: TaskStreams, n: int):
+        """The distillation's own draws (Alg. 4): n transitions of each task, nu from its stream."""
+        batch = streams.sample(n)
+        obs, act = batch.obs.reshape(k, n, -1), batch.action.reshape(k, n, -1)
+        nu = streams.draw(lambda g: torch.randn(n, teachers.latent_dim, generator=g)).clamp(-0.5, 0.5)
         with torch.no_grad():
-            _, a_hat, _ = teachers.targets(obs, store.store.action[idx], nu)
+            _, a_hat, _ = teachers.targets(obs, act, nu)
         return obs, nu, a_hat
 
     checkpoints = sorted({args.steps // 8, args.steps // 4, args.steps // 2, args.steps})
     for standardise in (False, True):
         torch.manual_seed(0)
-        generator = torch.Generator().manual_seed(0)
+        streams = TaskStreams(store, range(k), seed=0)
         net = MLP(store.obs_dim + teachers.latent_dim + k, cfg.distill.g_hidden, store.act_dim)
         opt = adam(net.parameters(), args.lr or cfg.distill.lr)
-        held_out = sample(torch.Generator().manual_seed(99), 256)
+        held_out = sample(TaskStreams(store, range(k), seed=99), 256)
 
         def mse(obs, nu, a_hat):
             x = (obs - mean) / std if standardise else obs
@@ -68,7 +68,7 @@ def main() -> None:
             return (teachers.max_action * torch.tanh(net(x, nu, task)) - a_hat).square().mean()
 
         for step in range(1, args.steps + 1):
-            loss = mse(*sample(generator, args.batch_size or cfg.distill.batch_size))
+            loss = mse(*sample(streams, args.batch_size or cfg.distill.batch_size))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -14,7 +14,9 @@ from mtbrl.pipeline.tune_job import TRIAL_STARTS
 
 
 def test_final_table_by_hand():
-    rows = []
+    # a method that reported first is still listed in Table 10's order, after full
+    rows = [{"kind": "stage2", "method": "neither", "trial_id": "n0", "seed": 0, "epoch": 0,
+             "task_index": 0, "return": -7.0, "first_episode_return": -8.0}]
     for seed, ret in ((0, -10.0), (1, -20.0)):
         for epoch in (0, 1):
             for task in (0, 1):
@@ -27,8 +29,9 @@ def test_final_table_by_hand():
                                              "zero action": [-40.0, -42.0]}).splitlines()
     # last epoch: seed 0 -> mean(-20, -19) = -19.5, seed 1 -> mean(-40, -39) = -39.5
     assert table[2] == "| full | 2 | -29.5 ± 10.0 | -100.0 | 2 |"
-    assert table[3] == "| random policy | - | -60.0 | - | - |"
-    assert table[4] == "| zero action | - | -41.0 | - | - |"
+    assert table[3] == "| neither | 1 | -7.0 ± 0.0 | -8.0 | 1 |"
+    assert table[4] == "| random policy | - | -60.0 | - | - |"
+    assert table[5] == "| zero action | - | -41.0 | - | - |"
 
 
 def test_reference_policies_are_seeded_and_per_task():

@@ -15,6 +15,11 @@ METHODS = ("full", "contextual_bcq", "pearl", "no_relabelling", "no_triplet", "n
            "single_task_bcq")  # Table 10's row order
 
 
+def method_order(method: str) -> int:
+    """Where `method` goes in a table: METHODS' order, any other method after them."""
+    return METHODS.index(method) if method in METHODS else len(METHODS)
+
+
 def _t_central(t: float, df: int) -> float:
     """P(|T| < t) for Student's t with integer `df` (Abramowitz & Stegun 26.7.3-4)."""
     theta = math.atan(t / math.sqrt(df))
@@ -99,7 +104,7 @@ def runtime_table(trials: pd.DataFrame, status=("TERMINATED",)) -> pd.DataFrame:
         trials=("trial_id", "size"), wall_h=("wall_h", "mean"), stage0_h=("stage0_h", "mean"),
         stage1_h=("stage1_h", "mean")).reset_index()
     table["total_h"] = table["wall_h"] + table["stage0_h"] + table["stage1_h"]
-    order = table["method"].map(lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
+    order = table["method"].map(method_order)
     return table.assign(order=order).sort_values(["kind", "order", "method", "distribution"]).drop(
         columns="order").reset_index(drop=True)
 

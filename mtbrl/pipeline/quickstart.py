@@ -33,12 +33,16 @@ def reference_returns(distribution: str, tasks: list, policy: str = "random", ep
 
 
 def final_table(metrics, references: dict[str, list[float]]) -> str:
-    """Markdown: per method, the last evaluation's mean test return (episodes 3-5) and episode 1;
-    then one row per reference policy (name -> its return on each test task)."""
+    """Markdown: per method (in Table 10's order), the last evaluation's mean test return
+    (episodes 3-5) and episode 1; then one row per reference policy (name -> its return on each
+    test task)."""
     rows = metrics[(metrics["kind"] == "stage2") & (metrics["task_index"] >= 0)]
     lines = ["| method | seeds | test return (episodes 3-5) | episode 1 | epochs |",
              "|---|---|---|---|---|"]
-    for method, group in rows.groupby("method", sort=False):
+    from mtbrl.analysis.aggregate import method_order
+
+    groups = sorted(rows.groupby("method"), key=lambda item: (method_order(item[0]), item[0]))
+    for method, group in groups:  # a fixed order, not the order in which trials reported
         last = group[group["epoch"] == group.groupby("trial_id")["epoch"].transform("max")]
         per_seed = last.groupby("seed")["return"].mean()
         first = last["first_episode_return"].mean()

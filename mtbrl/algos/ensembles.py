@@ -143,7 +143,9 @@ class _Stacked(nn.Module):
     """K frozen ensembles of E members with their own normalisers, evaluated together.
 
     The first layer reads each ensemble's normalised input once: one (K, M, in) x (K, in, E*H)
-    bmm instead of copying the input E times; a width-1 output layer is a multiply-and-sum.
+    bmm instead of copying the input E times; a width-1 output layer is a second bmm with the
+    E output units as one block-diagonal (E*H, E) matrix per ensemble. Both avoid the (K, M, E, H)
+    temporaries that made relabelling a third of a quickstart distillation step (docs/benchmarks.md).
     """
 
     def __init__(self, ensembles: list[PredictionEnsemble]):
@@ -158,6 +160,14 @@ class _Stacked(nn.Module):
         self.register_buffer("w0", first.weight.detach().view(k, e, in_dim, hidden)
                              .permute(0, 2, 1, 3).reshape(k, in_dim, e * hidden).contiguous())
         self.register_buffer("b0", first.bias.detach().view(k, 1, e * hidden).contiguous())
+        last = self.rest[-1]
+        self.width_one = len(self.rest) == 1 and last.weight.shape[-1] == 1
+        if self.width_one:  # (s, a) -> H -> 1: the E output units as one block-diagonal matrix
+            w = last.weight.detach().view(k, e, hidden)
+            block = torch.zeros(k, e, hidden, e)
+            block[:, torch.arange(e), :, torch.arange(e)] = w.permute(1, 0, 2)
+            self.register_buffer("w1", block.reshape(k, e * hidden, e))
+            self.register_buffer("b1", last.bias.detach().view(k, 1, e).contiguous())
         for name in ("x_norm", "y_norm"):
             for stat in ("mean", "std"):
                 self.register_buffer(f"{name}_{stat}", torch.stack(
@@ -167,19 +177,15 @@ class _Stacked(nn.Module):
         k, e = self.k, self.e
         x = torch.cat([obs, action], dim=-1)  # (M, in)
         x = (x.unsqueeze(0) - self.x_norm_mean[:, 0]) / self.x_norm_std[:, 0]  # (K, M, in)
-        h = torch.baddbmm(self.b0, x, self.w0).relu_()  # (K, M, E*H)
+        h = torch.bmm(x, self.w0).add_(self.b0).relu_()  # (K, M, E*H); no expanded bias copy
         m = x.shape[1]
-        h = h.view(k, m, e, -1)
-        last = self.rest[-1]
-        if len(self.rest) == 1 and last.weight.shape[-1] == 1:  # (s, a) -> H -> 1: no relayout
-            w = last.weight.view(k, 1, e, -1)
-            y = (h * w).sum(-1) + last.bias.view(k, 1, e)  # (K, M, E)
-            y = y.permute(0, 2, 1).unsqueeze(-1)  # (K, E, M, 1)
+        if self.width_one:  # one bmm, no (K, M, E, H) product
+            y = torch.baddbmm(self.b1, h, self.w1).permute(0, 2, 1).unsqueeze(-1)  # (K, E, M, 1)
         else:
-            h = h.permute(0, 2, 1, 3).reshape(k * e, m, -1)
+            h = h.view(k, m, e, -1).permute(0, 2, 1, 3).reshape(k * e, m, -1)
             for layer in self.rest[:-1]:
                 h = layer(h).relu_()
-            y = last(h).view(k, e, m, -1)
+            y = self.rest[-1](h).view(k, e, m, -1)
         y = y * self.y_norm_std + self.y_norm_mean
         if self.target == "next_state":
             y = obs + y

@@ -1,11 +1,16 @@
 """How well can a G_D-sized MLP regress the K teachers' decoders G_i(s, nu) (Eq. 15)?
 
-A diagnostic of docs/benchmarks.md ("Stage 2 at the quickstart scale"): the task is given as a
-one-hot instead of z (to take the encoder out of the question), with raw or standardised
-observations; it prints the per-dimension MSE on held-out samples at a few step counts. A gait
-needs about 0.004 (a single-task fit at that error reproduces the teacher; at 0.006 it stands still).
+A diagnostic of docs/benchmarks.md ("Stage 2 at the quickstart scale"). The encoder is taken out
+of the question: the task reaches G as a fixed code, a one-hot (`--task-code onehot`), the task
+parameter itself, standardised (`velocity`: one smooth scalar, as a well-trained z would be), or
+nothing (`none`: the best a G that ignores z can do). It prints the per-dimension MSE on held-out
+samples at a few step counts, with raw or standardised observations. With `--rollout 0,5,9` it
+then drives those training tasks with the fitted G in the teacher's place (candidates from G,
+the teacher's xi and Q1 choose, Eq. 17) and prints the return beside the teacher's own and
+standing still's.
 
-    python bench/fit_generator.py --root WORKSPACE [--preset quickstart] [--steps 4000] [--lr 1e-3]
+    python bench/fit_generator.py --root WORKSPACE [--task-code onehot] [--steps 4000] [--lr 3e-3]
+        [--observations raw|standardised|both] [--rollout 0,5,9]
 """
 
 from __future__ import annotations
@@ -14,15 +19,37 @@ import argparse
 import os
 import sys
 
+import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import TaskStreams  # noqa: E402
+from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.nets import MLP, adam  # noqa: E402
-from mtbrl.pipeline.stage2 import build_algorithm  # noqa: E402
+from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
+from mtbrl.pipeline.stage2 import build_algorithm, load_bcq  # noqa: E402
 from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
+
+
+def task_codes(kind: str, distribution: str, k: int) -> torch.Tensor:
+    """(K, width) codes of the K training tasks."""
+    if kind == "onehot":
+        return torch.eye(k)
+    if kind == "none":
+        return torch.zeros(k, 1)
+    params = torch.tensor(np.asarray(task_set(distribution, "train"), dtype=np.float32)).reshape(k, -1)
+    return (params - params.mean(0)) / (params.std(0) + 1e-6)
+
+
+def episode(env, act) -> float:
+    obs, _ = env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(act(obs))
+        total, done = total + float(reward), terminated or truncated
+    return total
 
 
 def main() -> None:
@@ -30,9 +57,12 @@ def main() -> None:
     parser.add_argument("--root", required=True, help="workspace with stages 0-1 of the preset")
     parser.add_argument("--preset", default="quickstart")
     parser.add_argument("--distribution", default="HalfCheetahVel")
+    parser.add_argument("--task-code", choices=("onehot", "velocity", "none"), default="onehot")
+    parser.add_argument("--observations", choices=("raw", "standardised", "both"), default="both")
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--lr", type=float, default=None, help="default: the preset's distill.lr")
     parser.add_argument("--batch-size", type=int, default=None, help="per task; default: the preset's")
+    parser.add_argument("--rollout", default="", help="training-task indices to drive with the last fitted G")
     parser.add_argument("--address", default=None, help="Ray cluster (default: a local one)")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -43,7 +73,7 @@ def main() -> None:
     algo = build_algorithm(cfg, args.root, stages.data_dir, keys, list(range(k)))
     teachers, store = algo.teachers, algo.batches
     mean, std = store.store.obs.mean(0), store.store.obs.std(0) + 1e-3
-    eye = torch.eye(k)
+    codes = task_codes(args.task_code, args.distribution, k)
 
     def sample(streams: TaskStreams, n: int):
         """The distillation's own draws (Alg. 4): n transitions of each task, nu from its stream."""
@@ -55,17 +85,20 @@ def main() -> None:
         return obs, nu, a_hat
 
     checkpoints = sorted({args.steps // 8, args.steps // 4, args.steps // 2, args.steps})
-    for standardise in (False, True):
+    modes = {"raw": (False,), "standardised": (True,), "both": (False, True)}[args.observations]
+    for standardise in modes:
         torch.manual_seed(0)
         streams = TaskStreams(store, range(k), seed=0)
-        net = MLP(store.obs_dim + teachers.latent_dim + k, cfg.distill.g_hidden, store.act_dim)
+        net = MLP(store.obs_dim + teachers.latent_dim + codes.shape[1], cfg.distill.g_hidden, store.act_dim)
         opt = adam(net.parameters(), args.lr or cfg.distill.lr)
         held_out = sample(TaskStreams(store, range(k), seed=99), 256)
 
-        def mse(obs, nu, a_hat):
+        def generate(obs, nu, code):
             x = (obs - mean) / std if standardise else obs
-            task = eye[:, None].expand(k, obs.shape[1], k)
-            return (teachers.max_action * torch.tanh(net(x, nu, task)) - a_hat).square().mean()
+            return teachers.max_action * torch.tanh(net(x, nu, code.expand(*obs.shape[:-1], -1)))
+
+        def mse(obs, nu, a_hat):
+            return (generate(obs, nu, codes[:, None]) - a_hat).square().mean()
 
         for step in range(1, args.steps + 1):
             loss = mse(*sample(streams, args.batch_size or cfg.distill.batch_size))
@@ -74,8 +107,25 @@ def main() -> None:
             opt.step()
             if step in checkpoints:
                 with torch.no_grad():
-                    print(f"{'standardised' if standardise else 'raw'} observations, G {cfg.distill.g_hidden}, "
-                          f"step {step}: per-dimension MSE {mse(*held_out).item():.4f}", flush=True)
+                    print(f"{'standardised' if standardise else 'raw'} observations, {args.task_code} task code, "
+                          f"G {cfg.distill.g_hidden}, step {step}: per-dimension MSE {mse(*held_out).item():.4f}",
+                          flush=True)
+    tasks, artifacts = task_set(args.distribution, "train"), ArtifactStore(args.root)
+    for i in [int(t) for t in args.rollout.split(",") if t]:
+        bcq, env = load_bcq(artifacts, keys[i]["bcq"], cfg), make_env(args.distribution, task=tasks[i])
+        n = cfg.teachers.bcq.n_candidates
+
+        @torch.no_grad()
+        def fitted(obs):
+            cond = torch.as_tensor(obs, dtype=torch.float32).reshape(1, 1, -1).expand(1, n, -1)
+            nu = torch.randn(1, n, teachers.latent_dim).clamp(-0.5, 0.5)
+            cand = bcq.actor(cond, generate(cond, nu, codes[i]))
+            return cand[0, bcq.q1(cond, cand).reshape(-1).argmax()].numpy()
+
+        zero = np.zeros(store.act_dim, dtype=np.float32)
+        print(f"training task {i} ({tasks[i]}): fitted G with the teacher's xi and Q {episode(env, fitted):.1f}, "
+              f"teacher {episode(env, lambda o: bcq.act(o[None])[0]):.1f}, "
+              f"standing still {episode(env, lambda o: zero):.1f}", flush=True)
 
 
 if __name__ == "__main__":

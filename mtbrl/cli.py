@@ -24,11 +24,11 @@ def _stage_config(args):
         top["method"] = args.method
     cfg = load_preset(args.preset, args.distribution, **top)
     if getattr(args, "set", None):
-        cfg = cfg.replace(dict(_parse_override(s) for s in args.set), where="--set")
+        cfg = cfg.replace(dict(parse_override(s) for s in args.set), where="--set")
     return cfg
 
 
-def _parse_override(text: str):
+def parse_override(text: str):
     import yaml
 
     from mtbrl.errors import ConfigError

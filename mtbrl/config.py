@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import types
 import typing
 from dataclasses import dataclass, field, fields, is_dataclass
@@ -255,6 +256,9 @@ def from_dict(cls: type, data: Any, where: str, path: str = "") -> Any:
     return cls(**kwargs)
 
 
+_EXPONENT_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def _coerce(tp: Any, value: Any, where: str, path: str) -> Any:
     origin, args = get_origin(tp), get_args(tp)
     if is_dataclass(tp):
@@ -283,6 +287,8 @@ def _coerce(tp: Any, value: Any, where: str, path: str) -> Any:
             raise ConfigError(f"{where}: {path} must be an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str) and _EXPONENT_NUMBER.fullmatch(value.strip()):
+            return float(value)  # PyYAML (YAML 1.1) reads 3e-4, without a dot, as a string
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: {path} must be a number, got {value!r}")
         return float(value)

@@ -82,3 +82,17 @@ def test_unknown_keys_and_wrong_types_name_the_key(tmp_path):
     bad.write_text("distribution: HalfCheetahVel\ncollect: {sac_stepz: 3}\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml: unknown key 'collect\.sac_stepz'"):
         load_yaml(bad)
+
+
+def test_exponent_numbers_without_a_dot_are_numbers(tmp_path):
+    """PyYAML reads `3e-3` (no dot) as a string; `--set distill.lr=3e-3` and `lr: 3e-4` in a
+    YAML file must still mean the number, and a word must still be refused."""
+    from mtbrl.cli import parse_override
+
+    cfg = load_preset("tiny", "HalfCheetahVel").replace(dict([parse_override("distill.lr=3e-3")]))
+    assert cfg.distill.lr == 3e-3
+    path = tmp_path / "cfg.yaml"
+    path.write_text(dump_yaml(cfg).replace("lr: 0.003", "lr: 3E-3"))
+    assert "3E-3" in path.read_text() and load_yaml(path).distill.lr == 3e-3
+    with pytest.raises(ConfigError, match="distill.lr must be a number, got '3e-3x'"):
+        cfg.replace({"distill.lr": "3e-3x"})

@@ -23,6 +23,7 @@ test: install
 bench: install
 	$(BIN)/python bench/bench_teachers.py
 	$(BIN)/python bench/bench_distill.py
+	$(BIN)/python bench/bench_relabel.py
 
 clean:
 	rm -rf runs results .pytest_cache

@@ -6,7 +6,7 @@ the posterior's own std (what a sample adds). A diagnostic of docs/benchmarks.md
 error with bench/fit_generator.py's G given a one-hot, the task parameter, or no task.
 
     python bench/diagnose_z.py --root WORKSPACE [--steps 2000] [--set distill.lr=3e-3]
-        [--set distill.kl_reduction=mean] [--evaluate 3]
+        [--set distill.kl_reduction=mean] [--evaluate 0,4,5]
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--every", type=int, default=500)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--evaluate", type=int, default=0, help="then Alg. 5 on this many test tasks")
+    parser.add_argument("--evaluate", default="", help="then Alg. 5 on these test tasks, e.g. 0,4,5")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg = load_preset(args.preset, args.distribution, method=args.method).replace(
@@ -74,7 +74,9 @@ def main() -> None:
               f"{means.std(0).mean():.3f}, between tasks {means.mean(0).std(0).mean():.3f}, posterior std "
               f"{post.var.sqrt().mean():.3f}; " + ", ".join(f"{m} {v:.3f}" for m, v in recent.items()), flush=True)
     policy = algo.policy()
-    for i, task in enumerate(task_set(args.distribution, "test")[: args.evaluate]):
+    tests = task_set(args.distribution, "test")
+    for i in [int(t) for t in args.evaluate.split(",") if t]:
+        task = tests[i]
         result = evaluate_task(policy, make_env(args.distribution, task=task), cfg.evaluation.episodes,
                                cfg.evaluation.report_from, seed=1000 * i)
         print(f"test task {task}: episodes {[round(r) for r in result.episode_returns]}, "

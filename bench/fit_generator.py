@@ -10,7 +10,7 @@ the teacher's xi and Q1 choose, Eq. 17) and prints the return beside the teacher
 standing still's.
 
     python bench/fit_generator.py --root WORKSPACE [--task-code onehot] [--steps 4000] [--lr 3e-3]
-        [--observations raw|standardised|both] [--rollout 0,5,9]
+        [--observations raw|standardised|both] [--rollout 0,5,9] [--set distill.g_hidden=[512,512]]
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from mtbrl.cli import parse_override  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
@@ -63,10 +64,14 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=None, help="default: the preset's distill.lr")
     parser.add_argument("--batch-size", type=int, default=None, help="per task; default: the preset's")
     parser.add_argument("--rollout", default="", help="training-task indices to drive with the last fitted G")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="e.g. distill.g_hidden=[512,512,512] (stages 0-1 keys change the workspace)")
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--address", default=None, help="Ray cluster (default: a local one)")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    cfg = load_preset(args.preset, args.distribution)
+    torch.set_num_threads(args.threads)
+    cfg = load_preset(args.preset, args.distribution).replace(
+        dict(parse_override(s) for s in args.set), "--set")
     stages = ensure_stages(cfg, args.root, address=args.address, show=False)
     keys = [s["keys"] for s in stages.teachers]
     k = len(keys)

@@ -148,6 +148,7 @@ class PEARLConfig:
     context_size: int = 128
     kl_weight: float = 0.1
     batch_size: int = 256
+    lr: float = 3e-4
 
 
 @dataclass(frozen=True)

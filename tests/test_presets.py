@@ -56,7 +56,7 @@ def test_paper_preset_equals_spec(name):
     assert (cb.critic_hidden, cb.vae_hidden, cb.actor_hidden) == (d.q_hidden, d.g_hidden, d.xi_hidden)
     assert cb.context_size == 128 and cb.vae_trains_encoder is False
     p = cfg.pearl
-    assert (p.latent_dim, p.hidden, p.reward_scale) == (5, (300, 300, 300), 5.0)
+    assert (p.latent_dim, p.hidden, p.reward_scale, p.lr) == (5, (300, 300, 300), 5.0, 3e-4)
     t = cfg.transfer
     assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
     assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)

@@ -77,7 +77,7 @@ def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Pat
                              batches, **common)
     if cfg.method == "pearl":
         return BatchPEARL(spec.obs_dim, spec.act_dim, spec.max_action, cfg.pearl,
-                          cfg.distill.encoder_hidden, batches, lr=cfg.distill.lr, **common)
+                          cfg.distill.encoder_hidden, batches, lr=cfg.pearl.lr, **common)
     if cfg.method == "single_task_bcq":
         index = cfg.stage2.single_task_index
         if not 0 <= index < len(keys):

@@ -19,10 +19,15 @@ defaults:
     reward_ensemble: {members: 10, hidden: [64], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}
   distill:
+    # G_D must match the teachers' decoders to ~0.005 per dimension before the policy runs, and
+    # must use z: 512-wide, lr 3e-3 and the KL averaged over tasks (a less squeezed z) get there
+    # in 2,000 steps; 128-wide, lr 3e-4 and the KL summed stand still (docs/benchmarks.md).
+    lr: 3.0e-3
+    kl_reduction: mean
     latent_dim: 8
     encoder_hidden: [64, 64, 64]
     q_hidden: [128, 128, 128]
-    g_hidden: [128, 128, 128]
+    g_hidden: [512, 512, 512]
     xi_hidden: [128, 128, 128]
     reward_threshold: 0.05
   contextual_bcq:

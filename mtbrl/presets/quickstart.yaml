@@ -30,9 +30,9 @@ defaults:
     g_hidden: [512, 512, 512]
     xi_hidden: [128, 128, 128]
     reward_threshold: 0.05
-  contextual_bcq:
+  contextual_bcq:  # sized as Q_D, G_D and xi_D (SPEC.md, Baselines)
     critic_hidden: [128, 128, 128]
-    vae_hidden: [128, 128, 128]
+    vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
   stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 10}

@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmark scripts: timing medians and this CPU's matmul peak."""
+"""Shared helpers of the benchmark scripts: timing medians, this CPU's matmul peak, and the
+workspace set-up and teacher targets of the stage-2 diagnostics."""
 
 from __future__ import annotations
 
@@ -45,3 +46,31 @@ def count_flops(fn: Callable[[], object]) -> int:
     with FlopCounterMode(display=False) as counter:
         fn()
     return counter.get_total_flops()
+
+
+def workspace_algorithm(root: str, preset: str, distribution: str, overrides: list[str],
+                        method: str | None = None, address: str | None = None):
+    """(cfg, teacher keys, stage-2 algorithm over every training task) of a workspace whose
+    stages 0-1 are made if missing; `overrides` are `--set KEY=VALUE` strings."""
+    from mtbrl.cli import parse_override
+    from mtbrl.config import load_preset
+    from mtbrl.pipeline.stage2 import build_algorithm
+    from mtbrl.pipeline.stages import ensure_stages
+
+    top = {"method": method} if method else {}
+    cfg = load_preset(preset, distribution, **top).replace(
+        dict(parse_override(s) for s in overrides), "--set")
+    stages = ensure_stages(cfg, root, address=address, show=False)
+    keys = [s["keys"] for s in stages.teachers]
+    return cfg, keys, build_algorithm(cfg, root, stages.data_dir, keys, list(range(len(keys))))
+
+
+def decoder_targets(teachers, streams, k: int, n: int):
+    """The distillation's own draws (Alg. 4): n states of each of k tasks, nu from each task's
+    stream, and the teachers' decoder outputs G_i(s, nu) that G_D regresses on (Eq. 15)."""
+    batch = streams.sample(n)
+    obs, act = batch.obs.reshape(k, n, -1), batch.action.reshape(k, n, -1)
+    nu = streams.draw(lambda g: torch.randn(n, teachers.latent_dim, generator=g)).clamp(-0.5, 0.5)
+    with torch.no_grad():
+        _, a_hat, _ = teachers.targets(obs, act, nu)
+    return obs, nu, a_hat

@@ -20,14 +20,13 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from common import decoder_targets, workspace_algorithm  # noqa: E402
 
 from mtbrl.algos.evaluate import evaluate_task  # noqa: E402
-from mtbrl.cli import parse_override  # noqa: E402
-from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
-from mtbrl.pipeline.stage2 import build_algorithm  # noqa: E402
-from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
 
 
 def main() -> None:
@@ -42,18 +41,11 @@ def main() -> None:
     parser.add_argument("--evaluate", default="", help="then Alg. 5 on these test tasks, e.g. 0,4,5")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    cfg = load_preset(args.preset, args.distribution, method=args.method).replace(
-        dict(parse_override(s) for s in args.set), "--set")
-    stages = ensure_stages(cfg, args.root, show=False)
-    keys = [s["keys"] for s in stages.teachers]
+    cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
+                                          method=args.method)
     k = len(keys)
-    algo = build_algorithm(cfg, args.root, stages.data_dir, keys, list(range(k)))
     held = TaskStreams(algo.batches, range(k), seed=99)
-    batch = held.sample(256)
-    obs = batch.obs.reshape(k, 256, -1)
-    nu = held.draw(lambda g: torch.randn(256, algo.teachers.latent_dim, generator=g)).clamp(-0.5, 0.5)
-    with torch.no_grad():
-        _, a_hat, _ = algo.teachers.targets(obs, batch.action.reshape(k, 256, -1), nu)
+    obs, nu, a_hat = decoder_targets(algo.teachers, held, k, 256)
     context = held.sample(128).context().reshape(k, 128, -1)
     small = [held.sample(64).context().reshape(k, 64, -1) for _ in range(5)]
     start, history = time.time(), []

@@ -23,15 +23,15 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from mtbrl.cli import parse_override  # noqa: E402
-from mtbrl.config import load_preset  # noqa: E402
+from common import decoder_targets, workspace_algorithm  # noqa: E402
+
 from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.nets import MLP, adam  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
-from mtbrl.pipeline.stage2 import build_algorithm, load_bcq  # noqa: E402
-from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
+from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
 
 
 def task_codes(kind: str, distribution: str, k: int) -> torch.Tensor:
@@ -70,24 +70,15 @@ def main() -> None:
     parser.add_argument("--address", default=None, help="Ray cluster (default: a local one)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = load_preset(args.preset, args.distribution).replace(
-        dict(parse_override(s) for s in args.set), "--set")
-    stages = ensure_stages(cfg, args.root, address=args.address, show=False)
-    keys = [s["keys"] for s in stages.teachers]
+    cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
+                                          address=args.address)
     k = len(keys)
-    algo = build_algorithm(cfg, args.root, stages.data_dir, keys, list(range(k)))
     teachers, store = algo.teachers, algo.batches
     mean, std = store.store.obs.mean(0), store.store.obs.std(0) + 1e-3
     codes = task_codes(args.task_code, args.distribution, k)
 
     def sample(streams: TaskStreams, n: int):
-        """The distillation's own draws (Alg. 4): n transitions of each task, nu from its stream."""
-        batch = streams.sample(n)
-        obs, act = batch.obs.reshape(k, n, -1), batch.action.reshape(k, n, -1)
-        nu = streams.draw(lambda g: torch.randn(n, teachers.latent_dim, generator=g)).clamp(-0.5, 0.5)
-        with torch.no_grad():
-            _, a_hat, _ = teachers.targets(obs, act, nu)
-        return obs, nu, a_hat
+        return decoder_targets(teachers, streams, k, n)
 
     checkpoints = sorted({args.steps // 8, args.steps // 4, args.steps // 2, args.steps})
     modes = {"raw": (False,), "standardised": (True,), "both": (False, True)}[args.observations]

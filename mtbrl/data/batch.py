@@ -84,17 +84,23 @@ class TaskBatch:
 
 
 class MultiTaskBatch:
-    """K task batches in one concatenated store: sampling all tasks at once is one gather."""
+    """K task batches in one concatenated store on `device`: sampling all tasks at once is one
+    gather there. Indices are drawn on the CPU (the generators' device) and moved once."""
 
-    def __init__(self, batches: Sequence[TaskBatch]):
+    def __init__(self, batches: Sequence[TaskBatch], device: torch.device | str = "cpu"):
         if not batches:
             raise ValueError("MultiTaskBatch needs at least one task batch")
         self.batches = list(batches)
-        self.store = Transitions(*(torch.cat([getattr(b, f) for b in batches])
+        self.device = torch.device(device)
+        self.store = Transitions(*(torch.cat([getattr(b, f) for b in batches]).to(self.device)
                                    for f in Transitions._fields))
-        sizes = torch.tensor([len(b) for b in batches])
+        sizes = torch.tensor([len(b) for b in batches], device="cpu")
         self.sizes = sizes
         self.offsets = torch.cumsum(sizes, 0) - sizes
+
+    def to(self, device: torch.device | str) -> "MultiTaskBatch":
+        """The same tasks with the store on `device` (itself if it is there already)."""
+        return self if torch.device(device) == self.device else MultiTaskBatch(self.batches, device)
 
     def __len__(self) -> int:
         return len(self.batches)
@@ -114,30 +120,41 @@ class MultiTaskBatch:
     def sample(self, n: int, generator: torch.Generator | None = None,
                tasks: torch.Tensor | None = None) -> Transitions:
         """(K, n, d) tensors: n uniform transitions from each task (or from `tasks` only)."""
-        tasks = torch.arange(len(self)) if tasks is None else tasks
-        u = torch.rand(len(tasks), n, generator=generator)
-        index = self.offsets[tasks, None] + (u * self.sizes[tasks, None]).long()
+        return self.take(self.indices(n, generator, tasks))
+
+    def indices(self, n: int, generator: torch.Generator | None = None,
+                tasks: torch.Tensor | None = None) -> torch.Tensor:
+        """(K, n) rows of the store, drawn on the CPU."""
+        tasks = torch.arange(len(self), device="cpu") if tasks is None else tasks
+        u = torch.rand(len(tasks), n, generator=generator, device="cpu")
+        return self.offsets[tasks, None] + (u * self.sizes[tasks, None]).long()
+
+    def take(self, index: torch.Tensor) -> Transitions:
+        index = index.to(self.device)
         return Transitions(*(t[index] for t in self.store))
 
 
 class TaskStreams:
     """The random streams of some tasks of a MultiTaskBatch: every draw for task i comes from
     task i's own generator (seeded by (seed, i)), so any split of the tasks over data-parallel
-    workers draws the same numbers for each task."""
+    workers draws the same numbers for each task. The generators live on the CPU (so any
+    device draws the same numbers too); what they draw is moved to the batches' device."""
 
     def __init__(self, batches: MultiTaskBatch, tasks: Sequence[int], seed: int):
         self.batches, self.tasks = batches, list(tasks)
-        self.generators = [torch.Generator().manual_seed(seed * 100_003 + i) for i in self.tasks]
+        self.device = batches.device
+        self.generators = [torch.Generator("cpu").manual_seed(seed * 100_003 + i) for i in self.tasks]
 
     def sample(self, n: int) -> Transitions:
-        """(K_local, n, .): n transitions of each task, from its own stream."""
-        parts = [self.batches.sample(n, g, tasks=torch.tensor([local]))
-                 for local, g in enumerate(self.generators)]
-        return Transitions(*(torch.cat(p) for p in zip(*parts)))
+        """(K_local, n, .): n transitions of each task, from its own stream (one gather)."""
+        index = torch.cat([self.batches.indices(n, g, tasks=torch.tensor([local], device="cpu"))
+                           for local, g in enumerate(self.generators)])
+        return self.batches.take(index)
 
     def draw(self, fn) -> torch.Tensor:
-        """fn(generator) for every task, stacked: (K_local, ...)."""
-        return torch.stack([fn(g) for g in self.generators])
+        """fn(generator) for every task, drawn on the CPU, stacked and moved: (K_local, ...)."""
+        with torch.device("cpu"):
+            return torch.stack([fn(g) for g in self.generators]).to(self.device)
 
     def state_dict(self) -> dict:
         return {i: g.get_state() for i, g in zip(self.tasks, self.generators)}

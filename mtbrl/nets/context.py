@@ -19,9 +19,11 @@ class Gaussian(NamedTuple):
     var: torch.Tensor
 
     def sample(self, generator: torch.Generator | None = None) -> torch.Tensor:
+        """A draw; with a generator, the noise comes from the generator's device (the same
+        numbers wherever the Gaussian lives)."""
         noise = torch.randn(self.mean.shape, generator=generator, dtype=self.mean.dtype,
-                            device=self.mean.device)
-        return self.mean + self.var.sqrt() * noise
+                            device=self.mean.device if generator is None else generator.device)
+        return self.mean + self.var.sqrt() * noise.to(self.mean.device)
 
     def rsample(self, noise: torch.Tensor) -> torch.Tensor:
         """Reparameterised sample from a given standard-normal `noise`."""
@@ -66,11 +68,12 @@ def product_of_gaussians(mean: torch.Tensor, var: torch.Tensor,
 class ContextEncoder(nn.Module):
     """q_phi(z | c): per-transition MLP (s, a, r, s') -> (mu, softplus sigma^2), then a product."""
 
-    def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200)):
+    def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200),
+                 device: torch.device | str | None = None):
         super().__init__()
         self.latent_dim = latent_dim
         self.transition_dim = transition_dim
-        self.net = MLP(transition_dim, hidden, 2 * latent_dim)
+        self.net = MLP(transition_dim, hidden, 2 * latent_dim, device)
 
     def factors(self, context: torch.Tensor) -> Gaussian:
         mean, raw = self.net(context).chunk(2, dim=-1)

@@ -19,10 +19,11 @@ from mtbrl.nets.mlp import MLP
 class EnsembleLinear(nn.Module):
     """E independent affine maps: x (E, B, in) -> (E, B, out) = x @ W_e + b_e."""
 
-    def __init__(self, members: int, in_dim: int, out_dim: int):
+    def __init__(self, members: int, in_dim: int, out_dim: int,
+                 device: torch.device | str | None = None):
         super().__init__()
-        self.weight = nn.Parameter(torch.empty(members, in_dim, out_dim))
-        self.bias = nn.Parameter(torch.empty(members, 1, out_dim))
+        self.weight = nn.Parameter(torch.empty(members, in_dim, out_dim, device=device))
+        self.bias = nn.Parameter(torch.empty(members, 1, out_dim, device=device))
         bound = 1.0 / math.sqrt(in_dim)  # nn.Linear's default initialisation, per member
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
@@ -34,12 +35,13 @@ class EnsembleLinear(nn.Module):
 class EnsembleMLP(nn.Module):
     """E MLPs of identical shape evaluated together; input (E, B, in) or (B, in) (shared)."""
 
-    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int):
+    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int,
+                 device: torch.device | str | None = None):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
         self.members = members
         self.layers = nn.ModuleList(
-            EnsembleLinear(members, a, b) for a, b in zip(dims[:-1], dims[1:])
+            EnsembleLinear(members, a, b, device) for a, b in zip(dims[:-1], dims[1:])
         )
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
@@ -56,10 +58,11 @@ class EnsembleMLP(nn.Module):
 
     @classmethod
     def stack(cls, mlps: Sequence[MLP]) -> "EnsembleMLP":
-        """One batched module holding copies of the weights of identically shaped MLPs."""
+        """One batched module holding copies of the weights of identically shaped MLPs (on the
+        first one's device)."""
         first = mlps[0]
         hidden = [layer.out_features for layer in first.layers[:-1]]
-        ens = cls(len(mlps), first.in_dim, hidden, first.out_dim)
+        ens = cls(len(mlps), first.in_dim, hidden, first.out_dim, first.layers[0].weight.device)
         with torch.no_grad():
             for li, layer in enumerate(ens.layers):
                 layer.weight.copy_(torch.stack([m.layers[li].weight.t() for m in mlps]))
@@ -69,7 +72,8 @@ class EnsembleMLP(nn.Module):
     def member(self, index: int) -> MLP:
         """Member `index` as a standalone MLP with a copy of its weights."""
         hidden = [layer.weight.shape[2] for layer in self.layers[:-1]]
-        mlp = MLP(self.layers[0].weight.shape[1], hidden, self.layers[-1].weight.shape[2])
+        mlp = MLP(self.layers[0].weight.shape[1], hidden, self.layers[-1].weight.shape[2],
+                  self.layers[0].weight.device)
         with torch.no_grad():
             for src, dst in zip(self.layers, mlp.layers):
                 dst.weight.copy_(src.weight[index].t())
@@ -82,7 +86,8 @@ def concat_ensembles(ensembles: Sequence[EnsembleMLP]) -> EnsembleMLP:
     first = ensembles[0]
     hidden = [layer.weight.shape[2] for layer in first.layers[:-1]]
     members = sum(e.members for e in ensembles)
-    out = EnsembleMLP(members, first.layers[0].weight.shape[1], hidden, first.layers[-1].weight.shape[2])
+    out = EnsembleMLP(members, first.layers[0].weight.shape[1], hidden, first.layers[-1].weight.shape[2],
+                      first.layers[0].weight.device)
     with torch.no_grad():
         for li, layer in enumerate(out.layers):
             layer.weight.copy_(torch.cat([e.layers[li].weight for e in ensembles]))

@@ -15,10 +15,11 @@ class MLP(nn.Module):
     `MLP(d, [w] * n, out)` is exactly that. Inputs are concatenated when several are given.
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int):
+    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int,
+                 device: torch.device | str | None = None):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
-        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.layers = nn.ModuleList(nn.Linear(a, b, device=device) for a, b in zip(dims[:-1], dims[1:]))
 
     @property
     def in_dim(self) -> int:

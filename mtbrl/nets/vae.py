@@ -19,11 +19,12 @@ class ConditionalVAE(nn.Module):
     """
 
     def __init__(self, cond_dim: int, action_dim: int, latent_dim: int, hidden: Sequence[int],
-                 max_action: float, latent_clip: float = 0.5, members: int = 1):
+                 max_action: float, latent_clip: float = 0.5, members: int = 1,
+                 device: torch.device | str | None = None):
         super().__init__()
         self.latent_dim, self.max_action, self.latent_clip = latent_dim, max_action, latent_clip
-        self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim)
-        self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim)
+        self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim, device)
+        self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim, device)
 
     def encode(self, cond: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.encoder(cond, action).chunk(2, dim=-1)
@@ -33,7 +34,9 @@ class ConditionalVAE(nn.Module):
         return self.max_action * torch.tanh(self.decoder(cond, nu))
 
     def sample(self, cond: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        nu = torch.randn(*cond.shape[:-1], self.latent_dim, generator=generator, dtype=cond.dtype)
+        nu = torch.randn(*cond.shape[:-1], self.latent_dim, generator=generator, dtype=cond.dtype,
+                         device=cond.device if generator is None else generator.device)
+        nu = nu.to(cond.device)
         return self.decode(cond, nu.clamp(-self.latent_clip, self.latent_clip))
 
     def loss(self, cond: torch.Tensor, action: torch.Tensor, kl_weight: float = 0.5) -> torch.Tensor:

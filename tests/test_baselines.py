@@ -55,21 +55,21 @@ def distill(variant="full", **cfg_kw):
                         xi_hidden=(32,), batch_size=32, context_size=8, full_context_size=16,
                         nr_contexts=3, reward_threshold=10.0, lr=1e-3, **cfg_kw)
     students = Students(OBS, ACT, 1.0, cfg)
-    return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, list(range(K)), K,
-                       seed=0, relabeller=Relabeller(ensembles))
+    return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, seed=0,
+                       relabeller=Relabeller(ensembles))
 
 
 def contextual():
     cfg = ContextualBCQConfig(critic_hidden=(32,), vae_hidden=(32,), actor_hidden=(32,),
                               context_size=16)
     return ContextualBCQ(OBS, ACT, 1.0, BCQConfig(batch_size=32, lr=1e-3), cfg, 3, (16,),
-                         tiny_batches(), list(range(K)), K, seed=0)
+                         tiny_batches(), seed=0)
 
 
 def pearl():
     return BatchPEARL(OBS, ACT, 1.0, PEARLConfig(latent_dim=3, hidden=(32,), context_size=16,
                                                    batch_size=32), (16,), tiny_batches(),
-                      list(range(K)), K, seed=0, lr=1e-3)
+                      seed=0, lr=1e-3)
 
 
 METHODS = {"full": lambda: distill("full"), "no_relabelling": lambda: distill("no_relabelling"),

@@ -18,7 +18,7 @@ from torch import nn
 
 from mtbrl.config import BCQConfig
 from mtbrl.data import Transitions
-from mtbrl.nets import ConditionalVAE, EnsembleMLP, adam, soft_update
+from mtbrl.nets import ConditionalVAE, EnsembleMLP, adam, module_device, soft_update
 
 NETWORKS = ("actor", "actor_target", "critic", "critic_target", "vae")
 OPTIMISERS = ("actor_opt", "critic_opt", "vae_opt")
@@ -32,9 +32,9 @@ class Perturbation(nn.Module):
     """xi(s, a): the action a moved by at most phi * max_action, clamped to the action box."""
 
     def __init__(self, in_dim: int, act_dim: int, hidden: tuple[int, ...], max_action: float,
-                 phi: float, members: int = 1):
+                 phi: float, members: int = 1, device: torch.device | str | None = None):
         super().__init__()
-        self.net = EnsembleMLP(members, in_dim + act_dim, hidden, act_dim)
+        self.net = EnsembleMLP(members, in_dim + act_dim, hidden, act_dim, device)
         self.max_action, self.phi = max_action, phi
 
     def unscaled(self, cond: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -70,20 +70,35 @@ class BCQ:
                  cond_dim: int | None = None, members: int = 1, device: str | torch.device = "cpu"):
         """`cond_dim` is what the networks read besides the action (default: the state)."""
         self.cfg, self.members, self.act_dim = cfg, members, act_dim
-        self.device = torch.device(device)
+        device = torch.device(device)
         cond_dim = obs_dim if cond_dim is None else cond_dim
         self.actor = Perturbation(cond_dim, act_dim, cfg.actor_hidden, max_action, cfg.phi,
-                                  members).to(self.device)
+                                  members, device)
         self.actor_target = copy.deepcopy(self.actor)
         # critics 2m and 2m+1 are member m's twins
-        self.critic = EnsembleMLP(2 * members, cond_dim + act_dim, cfg.critic_hidden, 1).to(self.device)
+        self.critic = EnsembleMLP(2 * members, cond_dim + act_dim, cfg.critic_hidden, 1, device)
         self.critic_target = copy.deepcopy(self.critic)
         self.vae = ConditionalVAE(cond_dim, act_dim, 2 * act_dim, cfg.vae_hidden, max_action,
-                                  members=members).to(self.device)
+                                  members=members, device=device)
         self.actor_opt = adam(self.actor.parameters(), cfg.lr)
         self.critic_opt = adam(self.critic.parameters(), cfg.lr)
         self.vae_opt = adam(self.vae.parameters(), cfg.lr)
         self.steps = 0
+
+    @property
+    def device(self) -> torch.device:
+        """Where the networks are (a policy wrapping them may have moved them)."""
+        return module_device(self.actor)
+
+    def acting_copy(self, device: torch.device | str = "cpu") -> "BCQ":
+        """The networks that act (perturbation, critics, VAE) copied to `device`, without
+        targets or optimisers: what a policy evaluated by Alg. 5 carries."""
+        agent = copy.copy(self)
+        for name in ("actor", "critic", "vae"):
+            setattr(agent, name, copy.deepcopy(getattr(self, name)).to(device).eval())
+        agent.actor_target = agent.critic_target = None
+        agent.actor_opt = agent.critic_opt = agent.vae_opt = None
+        return agent
 
     def twin_q(self, net: nn.Module, cond: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(M, B, .) -> both critics of every member, (M, 2, B, 1)."""
@@ -128,7 +143,7 @@ class BCQ:
 
     def update(self, batch: Transitions) -> dict[str, float]:
         """VAE, then critics, then perturbation, then targets: the reference's order."""
-        b = Transitions(*map(_lead, batch))
+        b = Transitions(*map(_lead, batch.to(self.device)))
         vae_loss = self.vae.loss(b.obs, b.action)
         self._step(self.vae_opt, vae_loss)
         critic_loss = self.critic_loss(b.obs, b.action, b.reward, b.next_obs, b.terminal)

@@ -9,74 +9,73 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
+from mtbrl.algos.base import DataParallel, Stage2Base
 from mtbrl.algos.bcq import BCQ, select_action
+from mtbrl.algos.policy import EncoderPolicy
 from mtbrl.config import BCQConfig, ContextualBCQConfig
-from mtbrl.data import MultiTaskBatch, TaskStreams
-from mtbrl.nets import ContextEncoder, Gaussian, adam
+from mtbrl.data import MultiTaskBatch
+from mtbrl.nets import ContextEncoder, adam
 
 
-class ContextualBCQPolicy(nn.Module):
+class ContextualBCQPolicy(EncoderPolicy):
     """The ContextPolicy of Contextual BCQ: q_psi for z, Eq. 17-style selection with Q1(s, a, z)."""
 
     def __init__(self, encoder: ContextEncoder, bcq: BCQ):
         super().__init__()
         self.encoder, self.bcq = encoder, bcq
-
-    @torch.no_grad()
-    def infer(self, context: torch.Tensor) -> Gaussian:
-        return self.encoder.prior() if context.shape[0] == 0 else self.encoder(context)
+        self.networks = nn.ModuleList([bcq.actor, bcq.critic, bcq.vae])  # moved with the policy
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
-        cond = torch.cat([torch.as_tensor(obs, dtype=torch.float32).reshape(1, 1, -1),
-                          z.reshape(1, 1, -1)], -1)
+        obs_t, z_t = self.inputs(obs, z)
+        cond = torch.cat([obs_t, z_t], -1).reshape(1, 1, -1)
         b = self.bcq
-        return select_action(b.q1, b.vae.sample, b.actor, cond, b.cfg.n_candidates).reshape(-1).numpy()
+        action = select_action(b.q1, b.vae.sample, b.actor, cond, b.cfg.n_candidates)
+        return action.reshape(-1).cpu().numpy()
 
 
-class ContextualBCQ:
+class ContextualBCQ(Stage2Base):
     """`train_step() -> metrics` over the local tasks; data-parallel like algos/distill.py."""
 
     def __init__(self, obs_dim: int, act_dim: int, max_action: float, bcq_cfg: BCQConfig,
                  cfg: ContextualBCQConfig, latent_dim: int, encoder_hidden: Sequence[int],
-                 batches: MultiTaskBatch, local_tasks: Sequence[int], n_tasks: int, seed: int,
-                 world_size: int = 1, gather=None,
-                 grad_sync: Callable[[list[torch.Tensor]], None] | None = None):
+                 batches: MultiTaskBatch, seed: int, parallel: DataParallel | None = None,
+                 device: torch.device | str = "cpu"):
         bcq_cfg = dataclasses.replace(bcq_cfg, actor_hidden=cfg.actor_hidden,
                                       critic_hidden=cfg.critic_hidden, vae_hidden=cfg.vae_hidden)
+        super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
-        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden)
-        self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim)
+        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden,
+                                      self.device)
+        self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim,
+                       device=self.device)
         self.encoder_opt = adam(self.encoder.parameters(), bcq_cfg.lr)
-        self.cfg, self.batches, self.local = cfg, batches, list(local_tasks)
-        self.scale = len(self.local) * world_size / n_tasks  # losses averaged over all K tasks
-        self.grad_sync = grad_sync
-        self.streams = TaskStreams(batches, self.local, seed)
-        self.steps = 0
+        self.cfg = cfg
+        self.scale = self.parallel.mean_scale  # losses averaged over all K tasks
 
     @property
     def model(self) -> nn.Module:
         return nn.ModuleList([self.encoder, self.bcq.actor, self.bcq.critic, self.bcq.vae,
                               self.bcq.actor_target, self.bcq.critic_target])
 
-    def policy(self) -> ContextualBCQPolicy:
-        bcq = copy.deepcopy(self.bcq)
-        for name in ("actor_opt", "critic_opt", "vae_opt"):  # an evaluation needs no optimiser
-            setattr(bcq, name, None)
-        return ContextualBCQPolicy(copy.deepcopy(self.encoder), bcq).eval()
+    def policy(self, device: torch.device | str = "cpu") -> ContextualBCQPolicy:
+        """A copy on `device` of what acts: the encoder, the critics, the VAE and xi."""
+        return ContextualBCQPolicy(copy.deepcopy(self.encoder).to(device),
+                                   self.bcq.acting_copy(device)).eval()
+
+    def _stateful(self) -> dict:
+        return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
     def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules) -> None:
         for opt in opts:
             opt.zero_grad(set_to_none=True)
-        (loss * self.scale).backward()
-        if self.grad_sync is not None:
-            self.grad_sync([p.grad for m in modules for p in m.parameters()])
+        self.parallel.backward(loss, [p for m in modules for p in m.parameters()], self.scale)
         for opt in opts:
             opt.step()
 
@@ -101,16 +100,3 @@ class ContextualBCQ:
         self.steps += 1
         return {"vae_loss": vae_loss.item(), "critic_loss": critic_loss.item(),
                 "actor_loss": actor_loss.item(), "loss": (vae_loss + critic_loss + actor_loss).item()}
-
-    def state_dict(self) -> dict:
-        return {"bcq": self.bcq.state_dict(), "encoder": self.encoder.state_dict(),
-                "encoder_opt": self.encoder_opt.state_dict(),
-                "generators": self.streams.state_dict(),
-                "steps": self.steps}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.bcq.load_state_dict(state["bcq"])
-        self.encoder.load_state_dict(state["encoder"])
-        self.encoder_opt.load_state_dict(state["encoder_opt"])
-        self.streams.load_state_dict(state["generators"])
-        self.steps = int(state["steps"])

@@ -3,31 +3,35 @@
 One `train_step` covers every (local) task: context sampling, relabelling through the reward
 (and next-state) ensembles (Alg. 3), the triplet loss (Eq. 13), and the distillation losses of
 Q_D, G_D and xi_D (Eq. 14-16) with z stopped before G_D and xi_D. The ablations of Sec. 5.2
-("no_relabelling", "no_triplet", "neither") are the same step with parts switched off.
+("no_relabelling", "no_triplet", "neither") are the same step with the parts that
+mtbrl/methods.py's table of variants switches off.
 
 The step is written for data parallelism: each worker owns some tasks (their batches, teachers
-and ensembles); raw context transitions are all-gathered through `gather`, every random draw
-of task i comes from task i's own generator, and losses are normalised by the global K, so any
-split of the tasks over workers computes the same gradients.
+and ensembles); raw context transitions are all-gathered through `parallel.gather`, every random
+draw of task i comes from task i's own generator, and losses are normalised by the global K, so
+any split of the tasks over workers computes the same gradients (algos/base.py, DataParallel).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import copy
+from collections.abc import Sequence
 
 import torch
 from torch import nn
 
+from mtbrl.algos.base import DataParallel, Stage2Base
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import Relabeller
 from mtbrl.algos.policy import Students
 from mtbrl.algos.triplet import hardest_pair_triplet, relabelled_triplet
 from mtbrl.config import DistillConfig
-from mtbrl.data import MultiTaskBatch, TaskStreams
-from mtbrl.nets import (EnsembleMLP, Gaussian, adam, concat_ensembles, kl_standard_normal,
-                        product_of_gaussians)
+from mtbrl.data import MultiTaskBatch
+from mtbrl.methods import DISTILL_VARIANTS
+from mtbrl.nets import (EnsembleMLP, Gaussian, adam, autocast, concat_ensembles,
+                        kl_standard_normal, module_device, product_of_gaussians)
 
-VARIANTS = ("full", "no_relabelling", "no_triplet", "neither")
+VARIANTS = tuple(DISTILL_VARIANTS)
 
 
 class TeacherStack(nn.Module):
@@ -51,78 +55,73 @@ class TeacherStack(nn.Module):
         return q, a_hat, xi
 
 
-def _identity(t: torch.Tensor) -> torch.Tensor:
-    return t
-
-
-class MBMLDistill:
-    """The full model and its ablations: `train_step() -> metrics`, `state_dict`, `load_state_dict`."""
+class MBMLDistill(Stage2Base):
+    """The full model and its ablations: `train_step() -> metrics`, `state_dict`, `load_state_dict`.
+    Everything runs on the students' device (teachers, ensembles and batches are put there)."""
 
     def __init__(self, students: Students, teachers: TeacherStack, batches: MultiTaskBatch,
-                 cfg: DistillConfig, variant: str, local_tasks: Sequence[int], n_tasks: int,
-                 seed: int, relabeller: Relabeller | None = None, world_size: int = 1,
-                 gather: Callable[[torch.Tensor], torch.Tensor] = _identity,
-                 grad_sync: Callable[[list[torch.Tensor]], None] | None = None):
-        if variant not in VARIANTS:
+                 cfg: DistillConfig, variant: str, seed: int, relabeller: Relabeller | None = None,
+                 parallel: DataParallel | None = None):
+        if variant not in DISTILL_VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-        if variant in ("full", "no_triplet") and relabeller is None:
+        self.spec = DISTILL_VARIANTS[variant]
+        if self.spec.relabelling and relabeller is None:
             raise ValueError(f"variant {variant!r} needs the reward ensembles (a Relabeller)")
-        self.students, self.teachers, self.batches = students, teachers, batches
-        self.cfg, self.variant, self.relabeller = cfg, variant, relabeller
-        self.local = list(local_tasks)
-        self.k, self.world_size = n_tasks, world_size
-        self.gather, self.grad_sync = gather, grad_sync
-        self.streams = TaskStreams(batches, self.local, seed)
+        super().__init__(batches, parallel, seed, module_device(students))
+        self.students, self.teachers = students, teachers.to(self.device)
+        self.relabeller = None if relabeller is None else relabeller.to(self.device)
+        self.cfg, self.variant = cfg, variant
+        self.k = self.parallel.n_tasks
+        self.mine = torch.tensor(self.local, device=self.device)
         self.opt = adam(students.parameters(), cfg.lr)
-        self.steps = 0
 
     @property
     def model(self) -> nn.Module:
         """The trainable networks (what data parallelism keeps identical across workers)."""
         return self.students
 
-    def policy(self) -> Students:
-        """The multi-task policy for Alg. 5 (a copy: training may go on meanwhile)."""
-        import copy
+    def policy(self, device: torch.device | str = "cpu") -> Students:
+        """The multi-task policy for Alg. 5 on `device` (a copy: training may go on meanwhile)."""
+        return copy.deepcopy(self.students).to(device).eval()
 
-        return copy.deepcopy(self.students).eval()
+    def _stateful(self) -> dict:
+        return {"students": self.students, "opt": self.opt}
 
     def _gathered_context(self, n: int, sets: int = 1) -> torch.Tensor:
         """Every task's context sets, (K, sets, n, D): sampled by the task's owner, then gathered."""
         own = self.streams.sample(n * sets).context().reshape(len(self.local), sets, n, -1)
-        return self.gather(own)
+        return self.parallel.gather(own)
 
     # -- one step -----------------------------------------------------------------------------
     def train_step(self, apply: bool = True) -> dict[str, float]:
         """One gradient step on every local task; with apply=False the gradients stay in .grad."""
-        cfg = self.cfg
-        precision = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
-        with precision:
-            if self.variant == "no_relabelling":
-                posterior, triplet, extra = self._no_relabelling_context()
-            elif self.variant == "neither":
-                n = cfg.full_context_size
+        cfg, spec = self.cfg, self.spec
+        with autocast(self.device, cfg.precision):
+            if spec.triplet == "hardest_pair":
+                posterior, triplet, extra = self._candidate_contexts()
+            elif not spec.relabelling:
+                n = getattr(cfg, spec.context)
                 ctx = self.streams.sample(n).context().reshape(len(self.local), n, -1)
                 posterior, triplet, extra = self.students.encoder(ctx), None, {}
             else:
                 posterior, triplet, extra = self._relabelled_context()
             losses = self._distillation_losses(posterior)
-        k, local_scale = self.k, self.world_size  # gradients are averaged over workers
+        k = self.k
         total = (losses["q"] + losses["g"] + losses["xi"]).sum() / k
         kl = kl_standard_normal(posterior).float()
         total = total + cfg.beta * (kl.sum() if cfg.kl_reduction == "sum" else kl.sum() / k)
         if triplet is not None:
             total = total + triplet
         self.opt.zero_grad(set_to_none=True)
-        (total * local_scale).backward()
-        if self.grad_sync is not None:
-            self.grad_sync([p.grad for p in self.students.parameters()])
+        # `total` is this worker's share of the global loss
+        self.parallel.backward(total, self.students.parameters(), self.parallel.sum_scale)
         if apply:
             self.opt.step()
             self.steps += 1
         metrics = {"loss": total.item(), "q_loss": losses["q"].mean().item(),
                    "g_loss": losses["g"].mean().item(), "xi_loss": losses["xi"].mean().item(),
-                   "kl": kl.mean().item(), **extra}
+                   "kl": kl.mean().item(),
+                   **{name: t.item() / divisor for name, (t, divisor) in extra.items()}}
         if triplet is not None:
             metrics["triplet_loss"] = triplet.item()
         return metrics
@@ -130,7 +129,7 @@ class MBMLDistill:
     def _relabelled_context(self) -> tuple[Gaussian, torch.Tensor | None, dict]:
         """Alg. 4 lines 3-13: own context + up to N_context relabelled ones; Eq. 13."""
         cfg, kl_ = self.cfg, len(self.local)
-        nc = cfg.context_size
+        nc = getattr(cfg, self.spec.context)
         ctx = self._gathered_context(nc)[:, 0]  # (K, Nc, D)
         d_obs, d_act = self.batches.obs_dim, self.batches.act_dim
         obs, act = ctx[..., :d_obs], ctx[..., d_obs:d_obs + d_act]
@@ -139,7 +138,7 @@ class MBMLDistill:
         reward, new_next, accepted = self.relabeller(
             flat(obs), flat(act), flat(nxt), cfg.reward_threshold, cfg.next_state_threshold)
         accepted = accepted.reshape(kl_, self.k, nc).clone()
-        accepted[torch.arange(kl_), torch.tensor(self.local)] = False  # j != i
+        accepted[torch.arange(kl_, device=self.device), self.mine] = False  # j != i
         relabelled = torch.cat([obs.expand(kl_, -1, -1, -1), act.expand(kl_, -1, -1, -1),
                                 reward.reshape(kl_, self.k, nc, 1),
                                 new_next.reshape(kl_, self.k, nc, d_obs)], dim=-1)
@@ -152,29 +151,33 @@ class MBMLDistill:
         enc = self.students.encoder
         own_f = enc.factors(ctx)  # (K, Nc, L)
         rel_f = enc.factors(relabelled)  # (K_l, K, Nc, L)
-        mine = torch.tensor(self.local)
+        mine = self.mine
         # lines 11-12: q(z | {c_i, c~_i})
         mean = torch.cat([own_f.mean[mine], rel_f.mean.flatten(1, 2)], dim=1)
         var = torch.cat([own_f.var[mine], rel_f.var.flatten(1, 2)], dim=1)
-        mask = torch.cat([torch.ones(kl_, nc, dtype=torch.bool), selected.flatten(1)], dim=1)
+        mask = torch.cat([torch.ones(kl_, nc, dtype=torch.bool, device=self.device),
+                          selected.flatten(1)], dim=1)
         posterior = product_of_gaussians(mean, var, mask)
-        extra = {"accepted_frac": accepted.float().sum().item() / (kl_ * (self.k - 1) * nc),
-                 "relabelled_context": selected.float().sum(dim=(1, 2)).mean().item()}
-        if self.variant == "no_triplet":
+        # metrics as (tensor, divisor): read after the step, so a GPU is not waited for mid-step
+        extra = {"accepted_frac": (accepted.float().sum(), kl_ * (self.k - 1) * nc),
+                 "relabelled_context": (selected.float().sum(dim=(1, 2)).mean(), 1)}
+        if self.spec.triplet is None:
             return posterior, None, extra
         anchors = accepted if cfg.triplet_anchor == "accepted" else selected
         ranks = self.streams.draw(lambda g: torch.rand(self.k, nc, generator=g)).argsort(-1).argsort(-1)
         triplet = relabelled_triplet(own_f, rel_f, anchors, ranks, mine, cfg.margin).sum() / self.k
         return posterior, triplet, extra
 
-    def _no_relabelling_context(self) -> tuple[Gaussian, torch.Tensor, dict]:
-        """Ablation: K x N posteriors of candidate contexts, hardest-pair triplet mining (SPEC)."""
-        cfg = self.cfg
-        ctx = self._gathered_context(cfg.full_context_size, sets=cfg.nr_contexts)
+    def _candidate_contexts(self) -> tuple[Gaussian, torch.Tensor, dict]:
+        """"No relabelling": K x N posteriors of candidate contexts, hardest-pair triplet mining
+        (SPEC), one candidate per task kept as its posterior."""
+        cfg, spec = self.cfg, self.spec
+        sets = getattr(cfg, spec.context_sets)
+        ctx = self._gathered_context(getattr(cfg, spec.context), sets=sets)
         posteriors = self.students.encoder(ctx)  # (K, N, L)
-        mine = torch.tensor(self.local)
+        mine = self.mine
         triplet = hardest_pair_triplet(posteriors, mine, cfg.margin).sum()
-        pick = self.streams.draw(lambda g: torch.randint(cfg.nr_contexts, (), generator=g))
+        pick = self.streams.draw(lambda g: torch.randint(sets, (), generator=g))
         chosen = Gaussian(posteriors.mean[mine, pick], posteriors.var[mine, pick])
         return chosen, triplet, {}
 
@@ -199,13 +202,3 @@ class MBMLDistill:
                 "g": (a_hat - g_s).float().square().sum(-1).mean(-1),
                 "xi": (xi_t - xi_s).float().square().sum(-1).mean(-1)}
 
-    def state_dict(self) -> dict:
-        return {"students": self.students.state_dict(), "opt": self.opt.state_dict(),
-                "generators": self.streams.state_dict(),
-                "steps": self.steps}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.students.load_state_dict(state["students"])
-        self.opt.load_state_dict(state["opt"])
-        self.streams.load_state_dict(state["generators"])
-        self.steps = int(state["steps"])

@@ -11,19 +11,20 @@ import torch
 from torch import nn
 
 from mtbrl.config import EnsembleConfig
-from mtbrl.data import TaskBatch
+from mtbrl.data import TaskBatch, Transitions
 from mtbrl.nets import EnsembleMLP, adam
 
 
 class Normaliser(nn.Module):
     """x -> (x - mean) / std with statistics fixed from data (std floored at 1e-6)."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, device: torch.device | str | None = None):
         super().__init__()
-        self.register_buffer("mean", torch.zeros(dim))
-        self.register_buffer("std", torch.ones(dim))
+        self.register_buffer("mean", torch.zeros(dim, device=device))
+        self.register_buffer("std", torch.ones(dim, device=device))
 
     def fit(self, x: torch.Tensor) -> None:
+        x = x.to(self.mean.device)
         self.mean.copy_(x.mean(0))
         self.std.copy_(x.std(0).clamp_min(1e-6))
 
@@ -31,16 +32,21 @@ class Normaliser(nn.Module):
 class PredictionEnsemble(nn.Module):
     """E regressors of `target` ("reward": r, "next_state": s' predicted as s + delta)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, target: str, cfg: EnsembleConfig):
+    def __init__(self, obs_dim: int, act_dim: int, target: str, cfg: EnsembleConfig,
+                 device: torch.device | str = "cpu"):
         super().__init__()
         if target not in ("reward", "next_state"):
             raise ValueError(f"target must be 'reward' or 'next_state', got {target!r}")
         self.target, self.cfg = target, cfg
         out_dim = 1 if target == "reward" else obs_dim
-        self.net = EnsembleMLP(cfg.members, obs_dim + act_dim, cfg.hidden, out_dim)
-        self.x_norm = Normaliser(obs_dim + act_dim)
-        self.y_norm = Normaliser(out_dim)
-        self.register_buffer("steps", torch.zeros((), dtype=torch.long))
+        self.net = EnsembleMLP(cfg.members, obs_dim + act_dim, cfg.hidden, out_dim, device)
+        self.x_norm = Normaliser(obs_dim + act_dim, device)
+        self.y_norm = Normaliser(out_dim, device)
+        self.register_buffer("steps", torch.zeros((), dtype=torch.long, device=device))
+
+    @property
+    def device(self) -> torch.device:
+        return self.x_norm.mean.device
 
     def fit_normalisers(self, batch: TaskBatch) -> None:
         self.x_norm.fit(torch.cat([batch.obs, batch.action], dim=-1))
@@ -73,10 +79,13 @@ class PredictionEnsemble(nn.Module):
 
 
 class EnsembleTrainer:
-    """Alg. 2 for all members at once: Adam on the batched module, one mini-batch per member."""
+    """Alg. 2 for all members at once: Adam on the batched module, one mini-batch per member.
+    The task batch is copied to the model's device once; indices are drawn on the CPU."""
 
     def __init__(self, model: PredictionEnsemble, batch: TaskBatch):
         self.model, self.batch = model, batch
+        self.data = Transitions(batch.obs, batch.action, batch.reward, batch.next_obs,
+                                batch.terminal).to(model.device)
         self.opt = adam(model.net.parameters(), model.cfg.lr)
         if int(model.steps) == 0:
             model.fit_normalisers(batch)
@@ -87,8 +96,9 @@ class EnsembleTrainer:
 
     def update(self, generator: torch.Generator | None = None) -> dict[str, float]:
         cfg = self.model.cfg
-        index = torch.randint(len(self.batch), (cfg.members, cfg.batch_size), generator=generator)
-        b = self.batch.take(index)
+        index = torch.randint(len(self.batch), (cfg.members, cfg.batch_size), generator=generator,
+                              device="cpu" if generator is None else generator.device)
+        b = Transitions(*(t[index.to(self.model.device)] for t in self.data))
         loss = self.model.loss(b.obs, b.action, b.reward, b.next_obs)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -157,6 +167,7 @@ class _Stacked(nn.Module):
         net = concat_ensembles([m.net for m in ensembles]).requires_grad_(False)
         first, self.rest = net.layers[0], net.layers[1:]
         k, e, (in_dim, hidden) = self.k, self.e, first.weight.shape[1:]
+        device = first.weight.device
         self.register_buffer("w0", first.weight.detach().view(k, e, in_dim, hidden)
                              .permute(0, 2, 1, 3).reshape(k, in_dim, e * hidden).contiguous())
         self.register_buffer("b0", first.bias.detach().view(k, 1, e * hidden).contiguous())
@@ -164,8 +175,9 @@ class _Stacked(nn.Module):
         self.width_one = len(self.rest) == 1 and last.weight.shape[-1] == 1
         if self.width_one:  # (s, a) -> H -> 1: the E output units as one block-diagonal matrix
             w = last.weight.detach().view(k, e, hidden)
-            block = torch.zeros(k, e, hidden, e)
-            block[:, torch.arange(e), :, torch.arange(e)] = w.permute(1, 0, 2)
+            block = torch.zeros(k, e, hidden, e, device=device)
+            members = torch.arange(e, device=device)
+            block[:, members, :, members] = w.permute(1, 0, 2)
             self.register_buffer("w1", block.reshape(k, e * hidden, e))
             self.register_buffer("b1", last.bias.detach().view(k, 1, e).contiguous())
         for name in ("x_norm", "y_norm"):

@@ -3,7 +3,8 @@
 Per task: `episodes` episodes; the first with z drawn from the prior N(0, I), every later one
 with z drawn from the posterior of all transitions collected so far on that task (the context
 accumulates). The reported return is the mean of episodes `report_from`..`episodes` (3-5 in the
-paper: the first two are not counted), and every episode's return is kept.
+paper: the first two are not counted), and every episode's return is kept. The rollout side
+(context, z draws) is on the CPU; a policy moves what it reads to its own device.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import nn
 
 from mtbrl.algos.policy import ContextPolicy
 
@@ -27,13 +29,13 @@ class TaskEvaluation:
 def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report_from: int = 3,
                   seed: int = 0) -> TaskEvaluation:
     """Alg. 5 on one task. `policy.infer(context)` of an empty context must give the prior."""
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator("cpu").manual_seed(seed)
     torch.manual_seed(seed)  # candidate-action noise inside `act`
     transitions: list[np.ndarray] = []
     returns, sizes = [], []
     for episode in range(episodes):
-        context = torch.as_tensor(np.stack(transitions), dtype=torch.float32) if transitions \
-            else torch.zeros(0, 0)
+        context = torch.as_tensor(np.stack(transitions), dtype=torch.float32, device="cpu") \
+            if transitions else torch.zeros(0, 0, device="cpu")
         posterior = policy.infer(context)
         z = posterior.sample(generator)
         sizes.append(len(transitions))
@@ -50,15 +52,16 @@ def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report
     return TaskEvaluation(returns, reported, sizes)
 
 
-class PriorMeanPolicy:
+class PriorMeanPolicy(nn.Module):
     """A policy with task inference switched off: z is always the prior mean (0), whatever the
     context (the 'no task inference' reference of the evaluation table)."""
 
     def __init__(self, policy: ContextPolicy):
+        super().__init__()
         self.policy = policy
 
     def infer(self, context: torch.Tensor):
-        prior = self.policy.infer(torch.zeros(0, 0))
+        prior = self.policy.infer(torch.zeros(0, 0, device="cpu"))
         return type(prior)(torch.zeros_like(prior.mean), torch.zeros_like(prior.var))
 
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:

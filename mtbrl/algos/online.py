@@ -35,7 +35,8 @@ class ReplayBuffer:
         self.size += 1
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> Transitions:
-        index = torch.randint(self.size, (n,), generator=generator).numpy()
+        """n rows drawn uniformly, as CPU tensors (an agent moves them to its device)."""
+        index = torch.randint(self.size, (n,), generator=generator, device="cpu").numpy()
         c = self.columns
         return Transitions(torch.from_numpy(c["obs"][index]), torch.from_numpy(c["action"][index]),
                            torch.from_numpy(c["reward"][index, None]),

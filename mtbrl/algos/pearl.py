@@ -5,19 +5,21 @@ term train the encoder (line 11); the actor sees z without gradient."""
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
+from mtbrl.algos.base import DataParallel, Stage2Base
+from mtbrl.algos.policy import EncoderPolicy
 from mtbrl.algos.sac import SAC
 from mtbrl.config import PEARLConfig, SACConfig
-from mtbrl.data import MultiTaskBatch, TaskStreams, Transitions
-from mtbrl.nets import ContextEncoder, Gaussian, adam, kl_standard_normal
+from mtbrl.data import MultiTaskBatch, Transitions
+from mtbrl.nets import ContextEncoder, adam, kl_standard_normal
 
 
-class PEARLPolicy(nn.Module):
+class PEARLPolicy(EncoderPolicy):
     """The ContextPolicy of PEARL: the SAC policy's mean action on (s, z)."""
 
     def __init__(self, encoder: ContextEncoder, sac: SAC):
@@ -25,41 +27,41 @@ class PEARLPolicy(nn.Module):
         self.encoder, self.policy = encoder, sac.policy
 
     @torch.no_grad()
-    def infer(self, context: torch.Tensor) -> Gaussian:
-        return self.encoder.prior() if context.shape[0] == 0 else self.encoder(context)
-
-    @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
-        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1), z.reshape(1, -1)], -1)
-        return self.policy(x, deterministic=True)[0].reshape(-1).numpy()
+        x = torch.cat(self.inputs(obs, z), -1)
+        return self.policy(x, deterministic=True)[0].reshape(-1).cpu().numpy()
 
 
-class BatchPEARL:
+class BatchPEARL(Stage2Base):
     """`train_step() -> metrics` over the local tasks; data-parallel like algos/distill.py."""
 
     def __init__(self, obs_dim: int, act_dim: int, max_action: float, cfg: PEARLConfig,
-                 encoder_hidden: Sequence[int], batches: MultiTaskBatch, local_tasks: Sequence[int],
-                 n_tasks: int, seed: int, lr: float = 3e-4, world_size: int = 1, gather=None,
-                 grad_sync: Callable[[list[torch.Tensor]], None] | None = None):
+                 encoder_hidden: Sequence[int], batches: MultiTaskBatch, seed: int,
+                 lr: float = 3e-4, parallel: DataParallel | None = None,
+                 device: torch.device | str = "cpu"):
+        super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
-        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, cfg.latent_dim, encoder_hidden)
+        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, cfg.latent_dim, encoder_hidden,
+                                      self.device)
         sac_cfg = SACConfig(policy_hidden=cfg.hidden, q_hidden=cfg.hidden, lr=lr,
                             batch_size=cfg.batch_size, reward_scale=cfg.reward_scale)
-        self.sac = SAC(obs_dim + cfg.latent_dim, act_dim, max_action, sac_cfg)
-        self.sac.grad_sync = grad_sync
+        self.sac = SAC(obs_dim + cfg.latent_dim, act_dim, max_action, sac_cfg, device=self.device)
+        self.sac.grad_sync = self.parallel.grad_sync
         self.encoder_opt = adam(self.encoder.parameters(), lr)
-        self.cfg, self.batches, self.local, self.n_tasks = cfg, batches, list(local_tasks), n_tasks
-        self.scale = len(self.local) * world_size / n_tasks
-        self.world_size, self.grad_sync = world_size, grad_sync
-        self.streams = TaskStreams(batches, self.local, seed)
-        self.steps = 0
+        self.cfg, self.n_tasks = cfg, self.parallel.n_tasks
+        self.scale = self.parallel.mean_scale
+        self.world_size = self.parallel.sum_scale
 
     @property
     def model(self) -> nn.Module:
         return nn.ModuleList([self.encoder, self.sac.policy, self.sac.critic, self.sac.critic_target])
 
-    def policy(self) -> PEARLPolicy:
-        return copy.deepcopy(PEARLPolicy(self.encoder, self.sac)).eval()
+    def policy(self, device: torch.device | str = "cpu") -> PEARLPolicy:
+        """A copy on `device` of what acts: the encoder and the SAC policy."""
+        return copy.deepcopy(PEARLPolicy(self.encoder, self.sac)).to(device).eval()
+
+    def _stateful(self) -> dict:
+        return {"sac": self.sac, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
     def train_step(self) -> dict[str, float]:
         k_l = len(self.local)
@@ -77,25 +79,11 @@ class BatchPEARL:
         self.encoder_opt.zero_grad(set_to_none=True)
         self.sac.critic_opt.zero_grad(set_to_none=True)
         loss.backward()  # lines 11 and 13: encoder and critics
-        if self.grad_sync is not None:
-            self.grad_sync([p.grad for p in self.encoder.parameters()])
-        self.sac._sync(self.sac.critic.parameters())
+        self.parallel.sync(self.encoder.parameters())
+        self.parallel.sync(self.sac.critic.parameters())
         self.encoder_opt.step()
         self.sac.critic_opt.step()
         metrics = self.sac.step_policy(aug.obs.detach(), scale=self.scale)  # line 12
         self.steps += 1
         return {"critic_loss": critic_loss.item(), "kl": kl.mean().item(),
                 "loss": critic_loss.item() + metrics["policy_loss"], **metrics}
-
-    def state_dict(self) -> dict:
-        return {"sac": self.sac.state_dict(), "encoder": self.encoder.state_dict(),
-                "encoder_opt": self.encoder_opt.state_dict(),
-                "generators": self.streams.state_dict(),
-                "steps": self.steps}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.sac.load_state_dict(state["sac"])
-        self.encoder.load_state_dict(state["encoder"])
-        self.encoder_opt.load_state_dict(state["encoder_opt"])
-        self.streams.load_state_dict(state["generators"])
-        self.steps = int(state["steps"])

@@ -36,9 +36,9 @@ class TanhGaussianPolicy(nn.Module):
     """pi(a|s): a = max_action * tanh(u), u ~ N(mu(s), sigma(s)); log-prob with the tanh correction."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], max_action: float,
-                 members: int = 1):
+                 members: int = 1, device: torch.device | str | None = None):
         super().__init__()
-        self.net = EnsembleMLP(members, obs_dim, hidden, 2 * act_dim)
+        self.net = EnsembleMLP(members, obs_dim, hidden, 2 * act_dim, device)
         self.max_action = max_action
 
     def gaussian(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -80,9 +80,10 @@ class SAC:
         extra_dim = 0 if critic_extra is None else critic_extra.numel()
         self.critic_extra = None if critic_extra is None else critic_extra.reshape(1, 1, -1).to(self.device)
         self.policy = TanhGaussianPolicy(obs_dim, act_dim, cfg.policy_hidden, max_action,
-                                         members).to(self.device)
+                                         members, self.device)
         # critics 2m and 2m+1 are member m's twins: one batched module for all of them
-        self.critic = EnsembleMLP(2 * members, obs_dim + act_dim + extra_dim, cfg.q_hidden, 1).to(self.device)
+        self.critic = EnsembleMLP(2 * members, obs_dim + act_dim + extra_dim, cfg.q_hidden, 1,
+                                  self.device)
         if cfg.separate_critic_batches:  # Alg. 9 line 1: both critics start identical
             self.critic.layers.load_state_dict(_twin_copies(self.critic).layers.state_dict())
         self.critic_target = copy.deepcopy(self.critic)
@@ -183,7 +184,10 @@ class SAC:
                 "entropy": -logp.mean().item()}
 
     def update(self, batch: Transitions, batch2: Transitions | None = None) -> dict[str, float]:
-        """One gradient step on every network. Alg. 9 passes a second batch for critic 2."""
+        """One gradient step on every network. Alg. 9 passes a second batch for critic 2.
+        Batches may live anywhere; they are moved to the agent's device here."""
+        batch = batch.to(self.device)
+        batch2 = None if batch2 is None else batch2.to(self.device)
         loss = self.critic_loss(batch, batch2)
         self.step_critics(loss)
         metrics = self.step_policy((batch if batch2 is None else batch2).obs)

@@ -3,8 +3,6 @@ inference, to show how much a distribution needs task inference at all."""
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import torch
 from torch import nn
@@ -19,9 +17,11 @@ class SingleTaskPolicy(nn.Module):
     def __init__(self, bcq: BCQ):
         super().__init__()
         self.bcq = bcq
+        self.networks = nn.ModuleList([bcq.actor, bcq.critic, bcq.vae])  # moved with the policy
 
     def infer(self, context: torch.Tensor) -> Gaussian:
-        return Gaussian(torch.zeros(1), torch.ones(1))
+        device = self.bcq.device
+        return Gaussian(torch.zeros(1, device=device), torch.ones(1, device=device))
 
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
         return self.bcq.act(obs)
@@ -36,11 +36,15 @@ class SingleTaskBCQ:
         self.bcq, self.steps = bcq, 0
 
     @property
+    def device(self) -> torch.device:
+        return self.bcq.device
+
+    @property
     def model(self) -> nn.Module:
         return nn.ModuleList([self.bcq.actor, self.bcq.critic, self.bcq.vae])
 
-    def policy(self) -> SingleTaskPolicy:
-        return SingleTaskPolicy(copy.deepcopy(self.bcq))
+    def policy(self, device: torch.device | str = "cpu") -> SingleTaskPolicy:
+        return SingleTaskPolicy(self.bcq.acting_copy(device))
 
     def train_step(self) -> dict[str, float]:
         return {}

@@ -27,13 +27,15 @@ METHODS = ("mbml_init", "sac_scratch", "sac_variant")
 
 
 def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
-    """Alg. 8 line 1: n transitions of the multi-task policy; z = the posterior mean of them all."""
+    """Alg. 8 line 1: n transitions of the multi-task policy; z = the posterior mean of them all.
+    What it returns is on the CPU (where the rollouts are)."""
     rows: list[np.ndarray] = []
     obs_dim = env.observation_space.shape[0]
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator("cpu").manual_seed(seed)
     episode = 0
     while len(rows) < n:
-        context = torch.as_tensor(np.stack(rows))[:, :-1] if rows else torch.zeros(0, 0)
+        context = torch.as_tensor(np.stack(rows), device="cpu")[:, :-1] if rows \
+            else torch.zeros(0, 0, device="cpu")
         z = policy.infer(context).sample(generator)
         obs, _ = env.reset(seed=seed + episode)
         done = False
@@ -43,19 +45,22 @@ def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
             rows.append(np.concatenate([obs, action, [reward], next_obs, [terminated]]).astype(np.float32))
             obs, done = next_obs, terminated or truncated
         episode += 1
-    data = torch.as_tensor(np.stack(rows))
-    z = policy.infer(data[:, :-1]).mean
+    data = torch.as_tensor(np.stack(rows), device="cpu")
+    z = policy.infer(data[:, :-1]).mean.cpu()
     act_dim = data.shape[1] - 2 * obs_dim - 2
     return data[:, :obs_dim], data[:, obs_dim:obs_dim + act_dim], z
 
 
 def imitate(agent: SAC, obs: torch.Tensor, actions: torch.Tensor, steps: int, batch_size: int,
             generator: torch.Generator) -> list[float]:
-    """Alg. 8 lines 2-7: maximise log pi(a|s) of the collected actions; returns the NLL curve."""
+    """Alg. 8 lines 2-7: maximise log pi(a|s) of the collected actions; returns the NLL curve.
+    The data moves to the agent's device once; indices are drawn on the generator's (CPU)."""
     opt = adam(agent.policy.parameters(), agent.cfg.lr)
+    obs, actions = obs.to(agent.device), actions.to(agent.device)
     curve = []
     for _ in range(steps):
-        index = torch.randint(len(obs), (batch_size,), generator=generator)
+        index = torch.randint(len(obs), (batch_size,), generator=generator,
+                              device=generator.device).to(agent.device)
         nll = -agent.policy.log_prob(obs[index], actions[index]).mean()
         opt.zero_grad(set_to_none=True)
         nll.backward()
@@ -68,7 +73,7 @@ def imitate(agent: SAC, obs: torch.Tensor, actions: torch.Tensor, steps: int, ba
 
 def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: TransferConfig,
                q_hidden: tuple[int, ...], students: Students | None = None,
-               z: torch.Tensor | None = None) -> SAC:
+               z: torch.Tensor | None = None, device: torch.device | str = "cpu") -> SAC:
     """The SAC of one transfer method, critics of the size of Q_D in every method (C.5)."""
     if method not in METHODS:
         raise ValueError(f"transfer method must be one of {METHODS}, got {method!r}")
@@ -76,24 +81,26 @@ def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: 
     if method == "sac_scratch":  # the reference SAC: distinct critics on one mini-batch
         sac_cfg = dataclasses.replace(sac_cfg, separate_critic_batches=False, policy_target_rate=None)
     if method == "mbml_init":
-        agent = SAC(obs_dim, act_dim, max_action, sac_cfg, critic_extra=z)
+        agent = SAC(obs_dim, act_dim, max_action, sac_cfg, critic_extra=z, device=device)
         agent.load_critics(students.q)
         return agent
-    return SAC(obs_dim, act_dim, max_action, sac_cfg)
+    return SAC(obs_dim, act_dim, max_action, sac_cfg, device=device)
 
 
 def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple[int, ...],
-                 seed: int, students: Students | None = None) -> dict:
-    """One learning curve: return (deterministic policy) against environment steps of SAC."""
+                 seed: int, students: Students | None = None,
+                 device: torch.device | str = "cpu") -> dict:
+    """One learning curve: return (deterministic policy) against environment steps of SAC on
+    `device` (the multi-task policy acts where it is, the CPU after stage 2)."""
     torch.manual_seed(seed)
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator("cpu").manual_seed(seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     max_action = float(env.action_space.high[0])
     extra = {}
     z = None
     if method == "mbml_init":
         obs, actions, z = collect_with_policy(students, env, cfg.imitation_transitions, seed)
-    agent = make_agent(method, obs_dim, act_dim, max_action, cfg, q_hidden, students, z)
+    agent = make_agent(method, obs_dim, act_dim, max_action, cfg, q_hidden, students, z, device)
     if method == "mbml_init":
         extra["imitation_nll"] = imitate(agent, obs, actions, cfg.imitation_steps,
                                          cfg.sac.batch_size, generator)[-1]

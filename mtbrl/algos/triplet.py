@@ -44,11 +44,13 @@ def mine_hardest(divergence: torch.Tensor, mine: torch.Tensor) -> tuple[torch.Te
     another task with the smallest. Returns two (K_l, N) flat indices into the (K, N) grid.
     """
     k_l, n, k, _ = divergence.shape
-    task = torch.arange(k).view(1, 1, k, 1)
+    device = divergence.device
+    task = torch.arange(k, device=device).view(1, 1, k, 1)
     same = task == mine.view(k_l, 1, 1, 1)
-    itself = same & (torch.arange(n).view(1, 1, 1, n) == torch.arange(n).view(1, n, 1, 1))
+    sets = torch.arange(n, device=device)
+    itself = same & (sets.view(1, 1, 1, n) == sets.view(1, n, 1, 1))
     flat = lambda t: t.reshape(k_l, n, k * n)  # noqa: E731
-    inf = torch.tensor(float("inf"))
+    inf = torch.tensor(float("inf"), device=device)
     pos = flat(torch.where(same & ~itself, divergence, -inf)).argmax(-1)
     neg = flat(torch.where(~same, divergence, inf)).argmin(-1)
     return pos, neg

@@ -20,10 +20,10 @@ from typing import Any, Literal, get_args, get_origin
 import yaml
 
 from mtbrl.errors import ConfigError
+from mtbrl.methods import DISTILL_METHODS, METHODS  # noqa: F401  (re-exported)
 
 PRESETS = ("tiny", "quickstart", "paper")
-DISTILL_METHODS = ("full", "no_relabelling", "no_triplet", "neither")
-METHODS = (*DISTILL_METHODS, "contextual_bcq", "pearl", "single_task_bcq")
+DEVICE = re.compile(r"auto|cpu|cuda(:\d+)?")
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,7 @@ class CollectConfig:
     horizon: int | None = None  # None: the distribution's horizon (only `tiny` shortens it)
     # tasks trained together as one batched SAC inside one Ray task (1: a Ray task per task)
     tasks_per_worker: int = 1
+    num_gpus: float = 0.0  # per Ray task; where the work runs, not what it makes: not in the data key
     sac: SACConfig = field(default_factory=SACConfig)
 
 
@@ -99,8 +100,10 @@ class TeachersConfig:
     next_state_ensemble: EnsembleConfig = field(
         default_factory=lambda: EnsembleConfig(hidden=(256,) * 6, steps=20_000))
     checkpoint_every: int = 5_000
-    # BCQ teachers trained together as one batched model inside one Ray task (1: a task each)
-    tasks_per_worker: int = 1
+    # BCQ teachers trained together as one batched model inside one Ray task (1: a task each;
+    # None: all of them where the Ray tasks get a GPU, one kernel for K tasks, else 1)
+    tasks_per_worker: int | None = None
+    num_gpus: float = 0.0  # per Ray task
 
 
 @dataclass(frozen=True)
@@ -159,8 +162,10 @@ class Stage2Config:
     steps_per_epoch: int = 100
     eval_every: int = 1
     num_workers: int = 1
-    use_gpu: bool = False
     cpus_per_worker: int = 1
+    # per Train worker, or per Tune trial that runs in-process; a fraction lets several small
+    # trials share one GPU (NCCL needs a whole GPU per worker when num_workers > 1)
+    gpus_per_worker: float = 0.0
     single_task_index: int = 0  # "single_task_bcq" (appendix G): the training task whose teacher acts
 
 
@@ -187,6 +192,7 @@ class TransferConfig:
     eval_episodes: int = 1
     max_tasks: int | None = None
     methods: tuple[str, ...] = ("mbml_init", "sac_scratch", "sac_variant")
+    num_gpus: float = 0.0  # per transfer Ray task (none inside a Tune trial: its own reservation)
     sac: SACConfig = field(default_factory=lambda: SACConfig(
         q_hidden=(1024,) * 9, separate_critic_batches=True, policy_target_rate=0.1))
 
@@ -201,6 +207,10 @@ class ExperimentConfig:
     seed: int = 0
     data_seed: int = 0
     n_train_tasks: int | None = None  # None: every training task of the paper's set
+    # auto: a GPU where the process has one (inside Ray: where Ray gave it one), else the CPU;
+    # cuda:N picks GPU N in-process (inside Ray tasks and workers Ray picks). bf16 autocast
+    # follows the device; fp32 matmuls run as TF32 on CUDA.
+    device: str = "auto"
     collect: CollectConfig = field(default_factory=CollectConfig)
     teachers: TeachersConfig = field(default_factory=TeachersConfig)
     distill: DistillConfig = field(default_factory=DistillConfig)
@@ -358,7 +368,24 @@ def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
                           f"collect.sac_steps ({cfg.collect.sac_steps})")
     if not 1 <= cfg.evaluation.report_from <= cfg.evaluation.episodes:
         raise ConfigError(f"{where}: evaluation.report_from must be in 1..evaluation.episodes")
+    _check_resources(cfg, where)
     return cfg
+
+
+def _check_resources(cfg: ExperimentConfig, where: str) -> None:
+    if not DEVICE.fullmatch(cfg.device):
+        raise ConfigError(f"{where}: device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
+    gpus = {"collect.num_gpus": cfg.collect.num_gpus, "teachers.num_gpus": cfg.teachers.num_gpus,
+            "stage2.gpus_per_worker": cfg.stage2.gpus_per_worker,
+            "transfer.num_gpus": cfg.transfer.num_gpus}
+    for key, value in gpus.items():
+        if value < 0:
+            raise ConfigError(f"{where}: {key} must be >= 0, got {value}")
+    s2 = cfg.stage2
+    if s2.num_workers > 1 and 0 < s2.gpus_per_worker < 1:
+        raise ConfigError(f"{where}: stage2.gpus_per_worker={s2.gpus_per_worker} with stage2."
+                          f"num_workers={s2.num_workers}: NCCL needs a whole GPU per Train worker "
+                          "(fractions are for one-worker trials sharing a GPU)")
 
 
 def dump_yaml(cfg: ExperimentConfig) -> str:

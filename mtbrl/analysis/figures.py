@@ -21,6 +21,7 @@ from mtbrl.analysis.aggregate import learning_curves, runtime_table, write_runti
 from mtbrl.analysis.load import load_results, load_trials
 from mtbrl.errors import ConfigError, DataError
 from mtbrl.fileio import atomic_path, write_atomic_text
+from mtbrl.methods import DISTILL_METHODS, DISTILL_VARIANTS
 
 BASE_PARAMS = {"distribution", "seed", "data_seed", "method"}
 CHECKED = ("preset", "margin", "reward_threshold", "next_state_threshold", "reward_members",
@@ -28,9 +29,9 @@ CHECKED = ("preset", "margin", "reward_threshold", "next_state_threshold", "rewa
 PREFER = {"policy_target_rate": 0.1}  # C.5: the rate the paper's transfer figures use
 ORDER = ("AntDir", "AntGoal", "HumanoidDir-M", "HumanoidDir", "UmazeGoal-M", "HalfCheetahVel",
          "WalkerParam")
-NAMES = {"full": "full model", "contextual_bcq": "Contextual BCQ", "pearl": "PEARL",
-         "no_relabelling": "no transition relabelling", "no_triplet": "no triplet loss",
-         "neither": "neither", "mbml_init": "SAC initialised by the multi-task policy",
+NAMES = {**{name: v.label for name, v in DISTILL_VARIANTS.items()},
+         "contextual_bcq": "Contextual BCQ", "pearl": "PEARL",
+         "mbml_init": "SAC initialised by the multi-task policy",
          "sac_scratch": "SAC from scratch", "sac_variant": "SAC variant (J.2)",
          True: "with reward ensemble", False: "one reward network"}
 TRANSFER_VARIES = ("teachers.reward_ensemble.members", "transfer.sac.policy_target_rate")
@@ -74,9 +75,7 @@ class Spec:
 SPECS = {s.name: s for s in (
     Spec("main_comparison", "Full model vs baselines", "stage2", "method",
          ("full", "contextual_bcq", "pearl"), ("full", "contextual_bcq", "pearl")),
-    Spec("ablations", "Ablations", "stage2", "method",
-         ("full", "no_relabelling", "no_triplet", "neither"),
-         ("full", "no_relabelling", "no_triplet", "neither")),
+    Spec("ablations", "Ablations", "stage2", "method", DISTILL_METHODS, DISTILL_METHODS),
     Spec("quickstart", "Full model vs Contextual BCQ vs no relabelling and no triplet loss",
          "stage2", "method", ("full", "contextual_bcq", "neither"),
          ("full", "contextual_bcq", "neither")),

@@ -20,7 +20,8 @@ from mtbrl.config import CollectConfig, ExperimentConfig, stable_hash, to_dict
 from mtbrl.data import is_valid_task_batch, read_metadata, write_task_batch
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
-from mtbrl.pipeline.runtime import ensure_ray, seed_everything, set_torch_threads
+from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
+                                    task_device)
 
 
 def task_file(out_dir: str | Path, task_index: int) -> Path:
@@ -29,15 +30,15 @@ def task_file(out_dir: str | Path, task_index: int) -> Path:
 
 def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: CollectConfig,
                   seeds: list[int], out_paths: list[str | Path], split: str = "train",
-                  report=None) -> list[dict]:
-    """Run SAC on each task (as one batched agent when several); keep the first
+                  report=None, device: torch.device | str = "cpu") -> list[dict]:
+    """Run SAC on each task (as one batched agent when several, on `device`); keep the first
     `cfg.interactions` transitions of each task's buffer and write one file per task."""
     start = time.time()
     seed_everything(seeds[0])
     spec = get_distribution(distribution)
     envs = [make_env(distribution, task=task, horizon=cfg.horizon) for task in tasks]
     members = len(tasks)
-    agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members)
+    agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members, device=device)
     buffers = [ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim) for _ in tasks]
     generator = torch.Generator().manual_seed(seeds[0])
 
@@ -72,12 +73,12 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
 
 
 @ray.remote(num_cpus=1)
-def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board):
+def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, device):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401  (registers the environments in this worker)
 
     metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths,
-                          report=Reporter(board, tuple(task_indices)))
+                          report=Reporter(board, tuple(task_indices)), device=task_device(device))
     return [{k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
                                   "n_transitions")} for meta in metas]
 
@@ -87,9 +88,11 @@ def task_seed(data_seed: int, task_index: int) -> int:
 
 
 def collection_dir(root: str | Path, cfg: ExperimentConfig) -> Path:
-    """Content-addressed: one folder per (distribution, data seed, tasks, collector config)."""
+    """Content-addressed: one folder per (distribution, data seed, tasks, collector config);
+    the GPUs a task asks for say where it runs, not what it makes, and stay out of the key."""
     tasks = train_tasks(cfg)
-    key = {"collect": to_dict(cfg.collect), "data_seed": cfg.data_seed, "tasks": tasks}
+    collector = {k: v for k, v in to_dict(cfg.collect).items() if k != "num_gpus"}
+    key = {"collect": collector, "data_seed": cfg.data_seed, "tasks": tasks}
     return Path(root) / "data" / f"{cfg.distribution}-{stable_hash(key)}"
 
 
@@ -120,9 +123,11 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
         board = ProgressBoard.remote()
         size = max(1, cfg.collect.tasks_per_worker)
         groups = [todo[g:g + size] for g in range(0, len(todo), size)]
-        refs = [_collect_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
-                                       cfg.collect, [task_seed(cfg.data_seed, i) for i in group],
-                                       [str(task_file(out_dir, i)) for i in group], board)
+        gpus = gpu_request(cfg.collect.num_gpus, cfg.device, "collect.num_gpus")
+        refs = [_collect_remote.options(num_gpus=gpus).remote(
+                    cfg.distribution, group, [tasks[i] for i in group], cfg.collect,
+                    [task_seed(cfg.data_seed, i) for i in group],
+                    [str(task_file(out_dir, i)) for i in group], board, cfg.device)
                 for group in groups]
 
         def line(key, results):

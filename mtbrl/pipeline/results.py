@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 from mtbrl import __version__
 from mtbrl.fileio import atomic_path, read_parquet
 from mtbrl.errors import DataError
+from mtbrl.methods import ablation_of, relabels
 
 F64, I64, STR = pa.float64(), pa.int64(), pa.string()
 SCHEMA = pa.schema([
@@ -59,8 +60,8 @@ def git_commit() -> str:
 def identity(cfg, experiment: str, trial_id: str, params: dict | None = None,
              stage_times: tuple[float, float] = (0.0, 0.0), artifacts: dict | None = None) -> dict:
     """The identity, swept-parameter and provenance columns of every row of one run."""
-    ablation = cfg.method if cfg.method in ("no_relabelling", "no_triplet", "neither") else "none"
-    if cfg.teachers.reward_ensemble.members == 1 and cfg.method in ("full", "no_triplet"):
+    ablation = ablation_of(cfg.method)
+    if cfg.teachers.reward_ensemble.members == 1 and relabels(cfg.method):
         ablation = "single_reward_network" if ablation == "none" else f"{ablation}+single_reward_network"
     return {
         "experiment": experiment, "trial_id": trial_id, "method": cfg.method, "ablation": ablation,

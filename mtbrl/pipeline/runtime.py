@@ -1,4 +1,5 @@
-"""Ray start-up and per-task resources: the only place that decides how Ray is reached."""
+"""Ray start-up and per-task resources: the only place that decides how Ray is reached, what
+GPUs a Ray task or worker asks for, and which device it then runs on."""
 
 from __future__ import annotations
 
@@ -46,6 +47,57 @@ def assigned_cpus(default: int = 1) -> int:
     return default
 
 
+def gpu_request(amount: float, device: str, key: str) -> float:
+    """The GPUs a Ray task, Train worker or Tune trial asks for, given the config's `amount`
+    (`key` names it in errors) and the `device` setting: none for device cpu; `amount` where
+    the cluster has GPUs; none for device auto on a cluster without (so a preset sized for a GPU
+    still runs on CPUs); an error for device cuda that cannot be met."""
+    import ray
+
+    from mtbrl.errors import ConfigError
+
+    if device == "cpu" or (amount <= 0 and device == "auto"):
+        return 0.0
+    if amount <= 0:
+        raise ConfigError(f"device is {device!r} but {key} is 0: a Ray task sees a GPU only "
+                          "if it asks for one; set it above 0 or use device auto")
+    have = ray.cluster_resources().get("GPU", 0.0)
+    if have <= 0:
+        if device == "auto":
+            return 0.0
+        raise ConfigError(f"device is {device!r} but the Ray cluster has no GPU ({key}={amount})")
+    if amount > have:
+        raise ConfigError(f"{key}={amount} but the Ray cluster has {have:g} GPU(s)")
+    return float(amount)
+
+
+def task_device(spec: str):
+    """The device of the current Ray task, actor or trial: the GPU Ray assigned to it (device
+    auto or cuda, which inside Ray means Ray's choice of GPU), else the CPU (auto, cpu). Outside
+    Ray it is `spec` resolved in this process."""
+    from mtbrl.nets import resolve_device
+
+    if spec == "cpu":
+        return torch.device("cpu")
+    gpus = None
+    try:
+        import ray
+
+        if ray.is_initialized():
+            gpus = ray.get_runtime_context().get_assigned_resources().get("GPU", 0.0)
+    except Exception:  # noqa: BLE001 - the driver has no assigned resources
+        gpus = None
+    if gpus is None:
+        return resolve_device(spec)
+    if gpus > 0:
+        return resolve_device("cuda")
+    if spec == "auto":
+        return torch.device("cpu")
+    from mtbrl.errors import ConfigError
+
+    raise ConfigError(f"device is {spec!r} but this Ray task was given no GPU")
+
+
 def set_torch_threads(default: int = 1) -> int:
     """torch threads = the CPUs Ray assigned (never through OMP_NUM_THREADS); also keeps freed
     large buffers in the heap (see `keep_freed_memory`)."""
@@ -78,11 +130,18 @@ def seed_everything(seed: int) -> None:
 
 
 def rng_state() -> dict:
-    return {"python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state()}
+    """Every global generator's state, CUDA's too where torch has initialised CUDA."""
+    state = {"python": random.getstate(), "numpy": np.random.get_state(),
+             "torch": torch.get_rng_state()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
 
 
 def set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        for index, cuda_state in enumerate(state["cuda"][:torch.cuda.device_count()]):
+            torch.cuda.set_rng_state(cuda_state, index)

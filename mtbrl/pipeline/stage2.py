@@ -1,26 +1,37 @@
-"""Building a stage-2 method from the stage 0-1 artifacts, for the tasks one worker owns."""
+"""Building a stage-2 method from the stage 0-1 artifacts, for the tasks one worker owns.
+
+`build_algorithm` reads the registry `BUILDERS` (method name -> builder), which must name every
+method of `mtbrl.methods.METHODS`; each builder gets the same `Stage2Inputs` and returns a
+`Stage2Method` (algos/base.py) on the inputs' device.
+"""
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import ray
 import torch
 
+from mtbrl.algos.base import DataParallel, Stage2Method
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.contextual_bcq import ContextualBCQ
-from mtbrl.algos.pearl import BatchPEARL
-from mtbrl.algos.single_task import SingleTaskBCQ
-from mtbrl.algos.distill import VARIANTS, MBMLDistill, TeacherStack
+from mtbrl.algos.distill import MBMLDistill, TeacherStack
 from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
 from mtbrl.algos.evaluate import evaluate_task
+from mtbrl.algos.pearl import BatchPEARL
 from mtbrl.algos.policy import Students
+from mtbrl.algos.single_task import SingleTaskBCQ
 from mtbrl.config import ExperimentConfig
 from mtbrl.data import MultiTaskBatch, TaskBatch
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.errors import ConfigError
+from mtbrl.methods import DISTILL_METHODS, METHODS, relabels
+from mtbrl.nets import resolve_device
 from mtbrl.pipeline.artifacts import ArtifactStore
 from mtbrl.pipeline.collect import task_file
 from mtbrl.pipeline.runtime import set_torch_threads
@@ -31,59 +42,122 @@ def split_tasks(n_tasks: int, world_size: int, rank: int) -> list[int]:
     return [int(i) for i in np.array_split(np.arange(n_tasks), world_size)[rank]]
 
 
-def load_bcq(store: ArtifactStore, key: str, cfg: ExperimentConfig) -> BCQ:
+def load_bcq(store: ArtifactStore, key: str, cfg: ExperimentConfig,
+             device: torch.device | str = "cpu") -> BCQ:
     spec = get_distribution(cfg.distribution)
-    agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq)
+    agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq, device=device)
     agent.load_state_dict(store.load("bcq", key)[0])
     return agent
 
 
-def load_ensemble(store: ArtifactStore, kind: str, key: str, cfg: ExperimentConfig) -> PredictionEnsemble:
+def load_ensemble(store: ArtifactStore, kind: str, key: str, cfg: ExperimentConfig,
+                  device: torch.device | str = "cpu") -> PredictionEnsemble:
     spec = get_distribution(cfg.distribution)
     target = "reward" if kind == "reward_ensemble" else "next_state"
-    model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg.teachers, kind))
+    model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg.teachers, kind), device)
     model.load_state_dict(store.load(kind, key)[0])
     return model
 
 
+@dataclass
+class Stage2Inputs:
+    """What every builder may use: the config, the artifacts of the training tasks (`keys`),
+    this worker's share of the tasks (`parallel`) and the device everything is made on."""
+
+    cfg: ExperimentConfig
+    store: ArtifactStore
+    data_dir: Path
+    keys: list[dict]
+    parallel: DataParallel
+    device: torch.device
+
+    @property
+    def spec(self):
+        return get_distribution(self.cfg.distribution)
+
+    @cached_property
+    def batches(self) -> MultiTaskBatch:
+        """The local tasks' batches, on the device."""
+        return MultiTaskBatch([TaskBatch.load(task_file(self.data_dir, i), self.cfg.distribution)
+                               for i in self.parallel.local], self.device)
+
+    def teacher(self, i: int) -> BCQ:
+        return load_bcq(self.store, self.keys[i]["bcq"], self.cfg, self.device)
+
+    def ensemble(self, kind: str, i: int) -> PredictionEnsemble:
+        return load_ensemble(self.store, kind, self.keys[i][kind], self.cfg, self.device)
+
+
+Builder = Callable[[Stage2Inputs], Stage2Method]
+BUILDERS: dict[str, Builder] = {}
+
+
+def builds(*methods: str) -> Callable[[Builder], Builder]:
+    """Register a builder for `methods` (names of mtbrl.methods.METHODS)."""
+    def register(fn: Builder) -> Builder:
+        for method in methods:
+            if method not in METHODS or method in BUILDERS:
+                raise ValueError(f"{method!r}: not a method of mtbrl.methods, or built twice")
+            BUILDERS[method] = fn
+        return fn
+
+    return register
+
+
+@builds(*DISTILL_METHODS)
+def _distill(x: Stage2Inputs) -> MBMLDistill:
+    cfg, spec, local = x.cfg, x.spec, x.parallel.local
+    teachers = TeacherStack([x.teacher(i) for i in local])
+    relabeller = None
+    if relabels(cfg.method):
+        rewards = [x.ensemble("reward_ensemble", i) for i in local]
+        nexts = [x.ensemble("next_state_ensemble", i) for i in local] \
+            if spec.differs_in == "dynamics" else None
+        relabeller = Relabeller(rewards, nexts)
+    torch.manual_seed(cfg.seed)  # identical initial students on every worker
+    students = Students(spec.obs_dim, spec.act_dim, spec.max_action, cfg.distill,
+                        phi=cfg.teachers.bcq.phi, device=x.device)
+    return MBMLDistill(students, teachers, x.batches, cfg.distill, cfg.method, cfg.seed,
+                       relabeller=relabeller, parallel=x.parallel)
+
+
+@builds("contextual_bcq")
+def _contextual_bcq(x: Stage2Inputs) -> ContextualBCQ:
+    cfg, spec = x.cfg, x.spec
+    return ContextualBCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq,
+                         cfg.contextual_bcq, cfg.distill.latent_dim, cfg.distill.encoder_hidden,
+                         x.batches, cfg.seed, parallel=x.parallel, device=x.device)
+
+
+@builds("pearl")
+def _pearl(x: Stage2Inputs) -> BatchPEARL:
+    cfg, spec = x.cfg, x.spec
+    return BatchPEARL(spec.obs_dim, spec.act_dim, spec.max_action, cfg.pearl,
+                      cfg.distill.encoder_hidden, x.batches, cfg.seed, lr=cfg.pearl.lr,
+                      parallel=x.parallel, device=x.device)
+
+
+@builds("single_task_bcq")
+def _single_task(x: Stage2Inputs) -> SingleTaskBCQ:
+    index = x.cfg.stage2.single_task_index
+    if not 0 <= index < len(x.keys):
+        raise ConfigError(f"stage2.single_task_index must be in 0..{len(x.keys) - 1}, got {index}")
+    return SingleTaskBCQ(x.teacher(index))
+
+
 def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Path,
                     keys: list[dict], local: list[int], world_size: int = 1,
-                    gather=None, grad_sync=None):
-    """The stage-2 algorithm of `cfg.method` over the `local` tasks of len(keys) training tasks."""
-    store = ArtifactStore(root)
-    spec = get_distribution(cfg.distribution)
-    batches = MultiTaskBatch([TaskBatch.load(task_file(data_dir, i), cfg.distribution) for i in local])
-    common = {"local_tasks": local, "n_tasks": len(keys), "seed": cfg.seed,
-              "world_size": world_size, "grad_sync": grad_sync}
-    if gather is not None:
-        common["gather"] = gather
-    if cfg.method in VARIANTS:
-        teachers = TeacherStack([load_bcq(store, keys[i]["bcq"], cfg) for i in local])
-        relabeller = None
-        if cfg.method in ("full", "no_triplet"):
-            rewards = [load_ensemble(store, "reward_ensemble", keys[i]["reward_ensemble"], cfg)
-                       for i in local]
-            nexts = [load_ensemble(store, "next_state_ensemble", keys[i]["next_state_ensemble"], cfg)
-                     for i in local] if spec.differs_in == "dynamics" else None
-            relabeller = Relabeller(rewards, nexts)
-        torch.manual_seed(cfg.seed)  # identical initial students on every worker
-        students = Students(spec.obs_dim, spec.act_dim, spec.max_action, cfg.distill,
-                            phi=cfg.teachers.bcq.phi)
-        return MBMLDistill(students, teachers, batches, cfg.distill, cfg.method,
-                           relabeller=relabeller, **common)
-    if cfg.method == "contextual_bcq":
-        return ContextualBCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.teachers.bcq,
-                             cfg.contextual_bcq, cfg.distill.latent_dim, cfg.distill.encoder_hidden,
-                             batches, **common)
-    if cfg.method == "pearl":
-        return BatchPEARL(spec.obs_dim, spec.act_dim, spec.max_action, cfg.pearl,
-                          cfg.distill.encoder_hidden, batches, lr=cfg.pearl.lr, **common)
-    if cfg.method == "single_task_bcq":
-        index = cfg.stage2.single_task_index
-        if not 0 <= index < len(keys):
-            raise ConfigError(f"stage2.single_task_index must be in 0..{len(keys) - 1}, got {index}")
-        return SingleTaskBCQ(load_bcq(store, keys[index]["bcq"], cfg))
-    raise ConfigError(f"unknown method {cfg.method!r}")
+                    gather=None, grad_sync=None,
+                    device: torch.device | str | None = None) -> Stage2Method:
+    """The stage-2 algorithm of `cfg.method` over the `local` tasks of len(keys) training tasks,
+    on `device` (default: cfg.device resolved in this process)."""
+    if cfg.method not in BUILDERS:
+        raise ConfigError(f"unknown method {cfg.method!r}; expected one of: {', '.join(BUILDERS)}")
+    parallel = DataParallel(list(local), len(keys), world_size, grad_sync=grad_sync,
+                            **({"gather": gather} if gather is not None else {}))
+    device = resolve_device(cfg.device) if device is None else torch.device(device)
+    inputs = Stage2Inputs(cfg, ArtifactStore(root), Path(data_dir), keys, parallel, device)
+    return BUILDERS[cfg.method](inputs)
 
 
 def evaluation_tasks(cfg: ExperimentConfig) -> list:
@@ -101,8 +175,9 @@ def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from,
 
 
 def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
-    """Alg. 5 on every evaluation task, one Ray remote task per task."""
-    ref = ray.put(copy.deepcopy(policy))
+    """Alg. 5 on every evaluation task, one CPU Ray task per task (a policy's weights are
+    copied to the CPU first)."""
+    ref = ray.put(copy.deepcopy(policy).to("cpu"))
     ev = cfg.evaluation
     return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
                                             ev.report_from, seed + 1000 * i)

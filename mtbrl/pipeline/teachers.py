@@ -24,8 +24,8 @@ from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
 from mtbrl.pipeline.collect import task_file, task_seed, train_tasks
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
-from mtbrl.pipeline.runtime import (ensure_ray, rng_state, seed_everything, set_rng_state,
-                                    set_torch_threads)
+from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, rng_state, seed_everything,
+                                    set_rng_state, set_torch_threads, task_device)
 from mtbrl.errors import TrainingError
 
 COMPONENTS = ("bcq", "reward_ensemble", "next_state_ensemble")
@@ -99,18 +99,20 @@ def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: in
 
 def train_task_teachers(distribution: str, task_index: int, task, data_path: str | Path,
                         cfg: TeachersConfig, seed: int, root: str | Path, evaluate: bool = False,
-                        horizon: int | None = None, report=None) -> dict:
+                        horizon: int | None = None, report=None,
+                        device: torch.device | str = "cpu") -> dict:
     """Train (or find) every component of one task; returns keys, what was trained, timings."""
     return train_teachers(distribution, [task_index], [task], [data_path], cfg, [seed], root,
-                          evaluate, horizon, report)[0]
+                          evaluate, horizon, report, device)[0]
 
 
 def train_teachers(distribution: str, task_indices: list[int], tasks: list,
                    data_paths: list[str | Path], cfg: TeachersConfig, seeds: list[int],
                    root: str | Path, evaluate: bool = False, horizon: int | None = None,
-                   report=None) -> list[dict]:
-    """Every component of each task: the missing BCQ teachers of the group trained together as
-    one batched model, the ensembles one task after the other."""
+                   report=None, device: torch.device | str = "cpu") -> list[dict]:
+    """Every component of each task, trained on `device`: the missing BCQ teachers of the group
+    trained together as one batched model, the ensembles one task after the other. The artifacts
+    are the same whatever the device (loaded onto the CPU, then moved where they are used)."""
     store = ArtifactStore(root)
     spec = get_distribution(distribution)
     batches = [TaskBatch.load(p, distribution) for p in data_paths]
@@ -127,8 +129,10 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
         start = time.time()
         seed_everything(seeds[missing[0]])
         generator = torch.Generator().manual_seed(seeds[missing[0]])
-        agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq, members=len(missing))
-        trainer = BatchTrainer(agent, MultiTaskBatch([batches[m] for m in missing]), cfg.bcq.batch_size)
+        agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq, members=len(missing),
+                    device=device)
+        trainer = BatchTrainer(agent, MultiTaskBatch([batches[m] for m in missing], device),
+                               cfg.bcq.batch_size)
         on_step = _best_by_return(agent, cfg, distribution, [tasks[m] for m in missing], horizon,
                                   seeds[missing[0]]) if cfg.bcq.select_best_by_online_return else None
         group_key = artifact_key(component="bcq_group", members=[keys[m]["bcq"] for m in missing])
@@ -154,7 +158,7 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
             seed_everything(seeds[m])
             generator = torch.Generator().manual_seed(seeds[m])
             target = "reward" if name == "reward_ensemble" else "next_state"
-            model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg, name))
+            model = PredictionEnsemble(spec.obs_dim, spec.act_dim, target, getattr(cfg, name), device)
             result = run_resumable(EnsembleTrainer(model, batches[m]), getattr(cfg, name).steps,
                                    store.checkpoint(name, k[name]), cfg.checkpoint_every, generator,
                                    progress.stage(1))
@@ -229,10 +233,20 @@ def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizo
 
 
 @ray.remote(num_cpus=1)
-def _teachers_remote(distribution, task_indices, *args, board=None, **kwargs):
+def _teachers_remote(distribution, task_indices, *args, board=None, device="auto", **kwargs):
     set_torch_threads()
     return train_teachers(distribution, task_indices, *args,
-                          report=Reporter(board, tuple(task_indices)), **kwargs)
+                          report=Reporter(board, tuple(task_indices)),
+                          device=task_device(device), **kwargs)
+
+
+def group_size(cfg: TeachersConfig, n_tasks: int, gpus: float) -> int:
+    """How many teachers one Ray task trains as one batched model: `tasks_per_worker`, or by
+    default all of them on a GPU (one kernel for K tasks, not K processes sharing the device)
+    and one per Ray task on CPUs (two processes beat one 2-thread process there)."""
+    if cfg.tasks_per_worker is not None:
+        return max(1, cfg.tasks_per_worker)
+    return max(1, n_tasks) if gpus > 0 else 1
 
 
 def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
@@ -256,13 +270,14 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
         else:
             todo.append(i)
     board = ProgressBoard.remote() if todo else None
-    size = max(1, teachers.tasks_per_worker)
+    gpus = gpu_request(teachers.num_gpus, cfg.device, "teachers.num_gpus") if todo else 0.0
+    size = group_size(teachers, len(todo), gpus)
     groups = [todo[g:g + size] for g in range(0, len(todo), size)]
-    refs = [_teachers_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
-                                    [str(task_file(data_dir, i)) for i in group], teachers,
-                                    [task_seed(cfg.data_seed, i) for i in group],
-                                    str(Path(root).absolute()), evaluate=evaluate,
-                                    horizon=cfg.evaluation.horizon, board=board)
+    refs = [_teachers_remote.options(num_gpus=gpus).remote(
+                cfg.distribution, group, [tasks[i] for i in group],
+                [str(task_file(data_dir, i)) for i in group], teachers,
+                [task_seed(cfg.data_seed, i) for i in group], str(Path(root).absolute()),
+                evaluate=evaluate, horizon=cfg.evaluation.horizon, board=board, device=cfg.device)
             for group in groups]
 
     def line(key, group):

@@ -2,7 +2,9 @@
 across them; checkpoints of the full state every epoch, resumed from the last one.
 
 The loop talks to a small session object, so the same loop runs under Ray Train, inside a Tune
-trial, or in-process (one worker, no Train job), and writes the results table from rank 0.
+trial, or in-process (one worker, no Train job), and writes the results table from rank 0. The
+session also says which device the loop runs on: Ray Train's own `get_device()` in a Train
+worker, the GPU Ray gave a Tune trial, `cfg.device` resolved in-process.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ from mtbrl.pipeline import results
 from mtbrl.pipeline.artifacts import load_torch, save_torch
 from mtbrl.pipeline.distributed import (average_gradients, broadcast_parameters, gather_objects,
                                         make_gather)
-from mtbrl.pipeline.runtime import set_torch_threads
+from mtbrl.nets import resolve_device
+from mtbrl.pipeline.runtime import gpu_request, set_torch_threads, task_device
 from mtbrl.pipeline.stage2 import build_algorithm, evaluate_policy, evaluation_tasks, split_tasks
 
 STATE_FILE = "state.pt"
@@ -37,6 +40,10 @@ class LocalSession:
 
     def __init__(self, run_dir: str | Path, keep: int = 2):
         self.dir, self.keep = Path(run_dir) / "checkpoints", keep
+
+    def device(self, spec: str) -> torch.device:
+        """`spec` in this process (inside a Ray task or trial: the GPU Ray gave it, if any)."""
+        return task_device(spec)
 
     @contextmanager
     def checkpoint_dir(self):
@@ -66,6 +73,23 @@ class TrainSession:
         ctx = ray.train.get_context()
         self.rank, self.world_size = ctx.get_world_rank(), ctx.get_world_size()
 
+    def device(self, spec: str) -> torch.device:
+        """Ray Train's device for this worker: its GPU when the job reserved GPUs, else the CPU."""
+        from ray.train.torch import get_device
+
+        if spec == "cpu":
+            return torch.device("cpu")
+        device = get_device()
+        if isinstance(device, list):  # several GPUs per worker: this code uses the first
+            device = device[0]
+        if device.type == "cuda":
+            torch.cuda.set_device(device)  # NCCL's collectives of objects use the current device
+            resolve_device(device)  # the TF32 setting
+        elif spec != "auto":
+            raise TrainingError(f"device is {spec!r} but this Train worker was given no GPU "
+                                "(stage2.gpus_per_worker)")
+        return device
+
     @contextmanager
     def checkpoint_dir(self):
         ckpt = self.train.get_checkpoint()
@@ -91,7 +115,8 @@ def stage2_loop(config: dict, session) -> None:
     parallel = world > 1
     algo = build_algorithm(cfg, config["root"], config["data_dir"], keys, local, world,
                            gather=make_gather(counts) if parallel else None,
-                           grad_sync=average_gradients if parallel else None)
+                           grad_sync=average_gradients if parallel else None,
+                           device=session.device(cfg.device))
     if parallel:
         broadcast_parameters(algo.model)
     start_epoch, wall_before = 0, 0.0
@@ -106,10 +131,10 @@ def stage2_loop(config: dict, session) -> None:
     table = run_dir / "metrics.parquet"
     ident = config["identity"]
     start = time.time()
-    epochs = cfg.stage2.epochs if getattr(algo, "trains", True) else 1
+    epochs = cfg.stage2.epochs if algo.trains else 1
     for epoch in range(start_epoch, epochs):
         sums: dict[str, float] = {}
-        steps = cfg.stage2.steps_per_epoch if getattr(algo, "trains", True) else 0
+        steps = cfg.stage2.steps_per_epoch if algo.trains else 0
         for _ in range(steps):
             for k, v in algo.train_step().items():
                 sums[k] = sums.get(k, 0.0) + v
@@ -118,7 +143,7 @@ def stage2_loop(config: dict, session) -> None:
         evaluate = (epoch + 1) % cfg.stage2.eval_every == 0 or epoch == epochs - 1
         evaluations = None
         if evaluate and rank == 0:
-            returns = evaluate_policy(algo.policy(), cfg, seed=cfg.seed * 7919 + epoch)
+            returns = evaluate_policy(algo.policy("cpu"), cfg, seed=cfg.seed * 7919 + epoch)
             evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg), returns))
         state = algo.state_dict()
         if parallel:  # every rank owns its tasks' generators: collect them all
@@ -142,11 +167,11 @@ def stage2_loop(config: dict, session) -> None:
         else:
             session.report(report, None)
     if rank == 0:
-        save_torch(run_dir / POLICY_FILE, algo.policy())
+        save_torch(run_dir / POLICY_FILE, algo.policy("cpu"))
 
 
 def load_policy(run_dir: str | Path):
-    """The policy a finished stage-2 run exported (any method's ContextPolicy)."""
+    """The policy a finished stage-2 run exported (any method's ContextPolicy, on the CPU)."""
     return load_torch(Path(run_dir) / POLICY_FILE)
 
 
@@ -177,11 +202,12 @@ def _gradient_probe_loop(config: dict) -> None:
     algo = build_algorithm(cfg, config["root"], config["data_dir"], keys,
                            split_tasks(len(keys), world, session.rank), world,
                            gather=make_gather(counts) if parallel else None,
-                           grad_sync=average_gradients if parallel else None)
+                           grad_sync=average_gradients if parallel else None,
+                           device=session.device(cfg.device))
     if parallel:
         broadcast_parameters(algo.model)
     algo.train_step(apply=False)
-    grads = torch.cat([p.grad.reshape(-1) for p in algo.model.parameters()])
+    grads = torch.cat([p.grad.reshape(-1) for p in algo.model.parameters()]).cpu()
     if session.rank == 0:
         with tempfile.TemporaryDirectory() as tmp:
             torch.save(grads, Path(tmp) / "grads.pt")
@@ -193,14 +219,14 @@ def _gradient_probe_loop(config: dict) -> None:
 def first_step_gradients(cfg: ExperimentConfig, root: str | Path, stages, workers: int,
                          run_dir: str | Path) -> torch.Tensor:
     """The gradients of the first stage-2 step as `workers` Train workers all-reduce them."""
-    from ray.train import RunConfig, ScalingConfig
+    from ray.train import RunConfig
     from ray.train.torch import TorchTrainer
 
     config = {"cfg": to_dict(cfg), "root": str(Path(root).absolute()),
               "data_dir": str(stages.data_dir), "keys": [s["keys"] for s in stages.teachers]}
     trainer = TorchTrainer(_gradient_probe_loop, train_loop_config=config,
-                           scaling_config=ScalingConfig(num_workers=workers,
-                                                        resources_per_worker={"CPU": 1}),
+                           scaling_config=scaling_config(cfg, workers, cpus=1),
+                           torch_config=torch_config(cfg),
                            run_config=RunConfig(name="probe", storage_path=str(Path(run_dir).absolute())))
     result = trainer.fit()
     with result.checkpoint.as_directory() as d:
@@ -238,15 +264,33 @@ def stage2_config(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, 
                                          {"data": stages.data_dir.name, "teachers": keys})}
 
 
+def scaling_config(cfg: ExperimentConfig, workers: int, cpus: int):
+    """`workers` Train workers of `cpus` CPUs and stage2.gpus_per_worker GPUs each (none for
+    device cpu, or for device auto on a cluster without GPUs)."""
+    from ray.train import ScalingConfig
+
+    gpus = gpu_request(cfg.stage2.gpus_per_worker, cfg.device, "stage2.gpus_per_worker")
+    resources = {"CPU": cpus, **({"GPU": gpus} if gpus else {})}
+    return ScalingConfig(num_workers=workers, use_gpu=bool(gpus), resources_per_worker=resources)
+
+
+def torch_config(cfg: ExperimentConfig):
+    """The process group's backend follows the workers' device: NCCL on GPUs, gloo on CPUs."""
+    from ray.train.torch import TorchConfig
+
+    gpus = gpu_request(cfg.stage2.gpus_per_worker, cfg.device, "stage2.gpus_per_worker")
+    return TorchConfig(backend="nccl" if gpus else "gloo")
+
+
 def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
-    from ray.train import CheckpointConfig, RunConfig, ScalingConfig
+    from ray.train import CheckpointConfig, RunConfig
     from ray.train.torch import TorchTrainer
 
     s2 = cfg.stage2
     trainer = TorchTrainer(
         _train_loop_per_worker, train_loop_config=config,
-        scaling_config=ScalingConfig(num_workers=s2.num_workers, use_gpu=s2.use_gpu,
-                                     resources_per_worker={"CPU": s2.cpus_per_worker}),
+        scaling_config=scaling_config(cfg, s2.num_workers, s2.cpus_per_worker),
+        torch_config=torch_config(cfg),
         run_config=RunConfig(name="train", storage_path=str(run_dir),
                              checkpoint_config=CheckpointConfig(num_to_keep=2)))
     result = trainer.fit()

@@ -13,16 +13,17 @@ from mtbrl.config import ExperimentConfig
 from mtbrl.envs import make_env, task_set
 from mtbrl.pipeline import results
 from mtbrl.pipeline.progress import wait_with_progress
-from mtbrl.pipeline.runtime import ensure_ray, set_torch_threads
+from mtbrl.pipeline.runtime import ensure_ray, gpu_request, set_torch_threads, task_device
 
 
 @ray.remote(num_cpus=1)
-def _transfer_remote(policy, distribution, task, cfg, q_hidden, method, seed, horizon):
+def _transfer_remote(policy, distribution, task, cfg, q_hidden, method, seed, horizon, device):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
 
     env = make_env(distribution, task=task, horizon=horizon)
-    return transfer_run(method, env, cfg, q_hidden, seed, students=policy)
+    return transfer_run(method, env, cfg, q_hidden, seed, students=policy,
+                        device=task_device(device))
 
 
 def transfer_tasks(cfg: ExperimentConfig) -> list:
@@ -31,19 +32,24 @@ def transfer_tasks(cfg: ExperimentConfig) -> list:
 
 
 def run_transfer(cfg: ExperimentConfig, policy, table: str | Path, ident: dict,
-                 address: str | None = None, show: bool = True, cpus: float = 1.0) -> list[dict]:
+                 address: str | None = None, show: bool = True, cpus: float = 1.0,
+                 gpus: float | None = None) -> list[dict]:
     """Every transfer method on every test task; rows upserted into `table` as curves finish.
 
     `cpus` per run: inside a Tune trial (which already holds its CPU) runs take 0, so they fit
-    in the trial's placement group instead of waiting for CPUs that trials hold."""
+    in the trial's placement group instead of waiting for CPUs that trials hold. `gpus` per run:
+    transfer.num_gpus by default (0 inside a trial, whose reservation holds no GPU for them)."""
     ensure_ray(address)
+    if gpus is None:
+        gpus = gpu_request(cfg.transfer.num_gpus, cfg.device, "transfer.num_gpus")
     ref = ray.put(policy)
     jobs = [(i, task, method) for i, task in enumerate(transfer_tasks(cfg))
             for method in cfg.transfer.methods]
-    refs = [_transfer_remote.options(num_cpus=cpus).remote(
+    refs = [_transfer_remote.options(num_cpus=cpus, num_gpus=gpus).remote(
                 ref if method == "mbml_init" else None, cfg.distribution, task,
                                     cfg.transfer, cfg.distill.q_hidden, method,
-                                    cfg.seed * 7919 + 31 * i, cfg.evaluation.horizon)
+                                    cfg.seed * 7919 + 31 * i, cfg.evaluation.horizon,
+                                    cfg.device if gpus else "cpu")
             for i, task, method in jobs]
     all_rows: list[dict] = []
 

@@ -28,6 +28,12 @@ class TuneSession:
 
     rank, world_size = 0, 1
 
+    def device(self, spec: str):
+        """The GPU Ray gave this trial (stage2.gpus_per_worker), else the CPU."""
+        from mtbrl.pipeline.runtime import task_device
+
+        return task_device(spec)
+
     @contextmanager
     def checkpoint_dir(self):
         ckpt = tune.get_checkpoint()
@@ -80,7 +86,7 @@ def trial_fn(config: dict) -> None:
         ident = results.identity(cfg, config["experiment"], name, params,
                                  (stages.stage0_s, stages.stage1_s))
         rows = run_transfer(cfg, load_policy(policy_dir), run_dir / "transfer.parquet", ident,
-                            show=False, cpus=0)
+                            show=False, cpus=0, gpus=0)
         final = max(r["env_steps"] for r in rows)
         tune.report({"env_steps": final, "rows_json": json.dumps(rows, default=str),
                      **{f"return_{m}": _mean(r["return"] for r in rows
@@ -226,9 +232,14 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
 
     from mtbrl.pipeline.sweep import tune_domain
 
+    from mtbrl.pipeline.runtime import gpu_request
+
     in_process = spec.runs_in_process
     cpus = 1.0 if in_process else 0.01  # a trial that starts a TorchTrainer holds ~no CPU itself
-    trainable = tune.with_resources(trial_fn, {"cpu": cpus})
+    first = spec.trial_configs()[0]  # a trial in-process holds its stage-2 worker's GPU share
+    gpus = gpu_request(first.stage2.gpus_per_worker, first.device,
+                       "stage2.gpus_per_worker") if in_process else 0.0
+    trainable = tune.with_resources(trial_fn, {"cpu": cpus, "gpu": gpus})
     path = storage.rstrip("/") + "/" + spec.experiment
     workers = spec.workers_per_trial
     per_trial = 1 if in_process else workers

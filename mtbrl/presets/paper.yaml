@@ -1,7 +1,12 @@
 # The paper's numbers (../shared/SPEC.md), meant for a GPU box or a cluster.
 # tests/test_presets.py checks every number here against SPEC.md.
+# Sized for one GPU (device auto): every stage asks Ray for a share of it where the cluster has
+# GPUs, and runs on the CPUs where it has none. Stage 1 then trains all teachers of a
+# distribution as one batched model in one Ray task (teachers.tasks_per_worker unset).
 defaults:
+  device: auto
   collect:
+    num_gpus: 0.25  # four SAC collectors share a GPU (the simulators step on the CPUs)
     random_steps: 10000
     updates_per_step: 1
     horizon: null
@@ -16,6 +21,7 @@ defaults:
       reward_scale: 1.0
   teachers:
     checkpoint_every: 5000
+    num_gpus: 1
     bcq:
       actor_hidden: [400, 300]
       critic_hidden: [400, 300]
@@ -70,6 +76,7 @@ defaults:
     steps_per_epoch: 100
     eval_every: 1
     num_workers: 1
+    gpus_per_worker: 1
   evaluation:
     episodes: 5
     report_from: 3
@@ -79,6 +86,7 @@ defaults:
     imitation_steps: 10000
     env_steps: 200000
     eval_every: 5000
+    num_gpus: 0.25
     sac:
       policy_hidden: [256, 256]
       q_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]

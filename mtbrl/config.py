@@ -128,6 +128,7 @@ class DistillConfig:
     nr_contexts: int = 10  # "no_relabelling": candidate contexts per task (Table 5)
     full_context_size: int = 128  # "no_relabelling" and "neither" (Tables 5, 7)
     precision: Literal["fp32", "bf16"] = "fp32"
+    compile: bool = False  # torch.compile the step's networks: faster steps, minutes to compile
 
 
 @dataclass(frozen=True)

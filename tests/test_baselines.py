@@ -135,3 +135,15 @@ def test_full_model_g_and_xi_do_not_push_gradients_into_z():
     assert all(g is None or torch.all(g == 0) for g in gx)
     gq = torch.autograd.grad(losses["q"].sum(), params, allow_unused=True)
     assert any(g is not None and g.abs().sum() > 0 for g in gq)
+
+
+def test_compile_option_compiles_the_step_networks_in_place_and_no_copy_of_them():
+    """distill.compile: the networks of the step are compiled where they are (checkpoint keys
+    unchanged); the policy handed to evaluation is a plain copy (no compiled code to pickle)."""
+    algo, plain = distill("full", compile=True), distill("full")
+    nets = [algo.students.encoder.net, algo.students.q, algo.students.g, algo.students.xi,
+            algo.teachers.q1, algo.teachers.decoder, algo.teachers.perturb, algo.relabeller.reward]
+    assert all(net._compiled_call_impl is not None for net in nets)
+    assert all(m._compiled_call_impl is None for m in plain.students.modules())
+    assert all(m._compiled_call_impl is None for m in algo.policy().modules())
+    assert list(algo.state_dict()["students"]) == list(plain.state_dict()["students"])

@@ -74,6 +74,18 @@ class MBMLDistill(Stage2Base):
         self.k = self.parallel.n_tasks
         self.mine = torch.tensor(self.local, device=self.device)
         self.opt = adam(students.parameters(), cfg.lr)
+        if cfg.compile:
+            self._compile()
+
+    def _compile(self) -> None:
+        """torch.compile every network of the step in place (their state_dict keys stay; copies,
+        such as `policy()`'s, and pickles drop the compiled code and run eagerly)."""
+        nets = [self.students.encoder.net, self.students.q, self.students.g, self.students.xi,
+                self.teachers.q1, self.teachers.decoder, self.teachers.perturb]
+        if self.relabeller is not None:
+            nets += [m for m in (self.relabeller.reward, self.relabeller.next_state) if m is not None]
+        for net in nets:
+            net.compile()
 
     @property
     def model(self) -> nn.Module:

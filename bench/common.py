@@ -1,4 +1,4 @@
-"""Shared helpers of the benchmark scripts: timing medians, this CPU's matmul peak, and the
+"""Shared helpers of the benchmark scripts: timing medians, a device's matmul peak, and the
 workspace set-up and teacher targets of the stage-2 diagnostics."""
 
 from __future__ import annotations
@@ -10,30 +10,45 @@ from collections.abc import Callable
 import torch
 
 
-def median_time(fn: Callable[[], object], runs: int = 5, warmup: int = 1) -> float:
-    """Median wall seconds of `runs` calls of fn after `warmup` calls."""
+def synchronize(device: torch.device | str = "cpu") -> None:
+    """Wait for the device's queued work (CUDA runs asynchronously; the CPU needs nothing)."""
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def median_time(fn: Callable[[], object], runs: int = 5, warmup: int = 1,
+                device: torch.device | str = "cpu") -> float:
+    """Median wall seconds of `runs` calls of fn after `warmup` calls (each call waited for on
+    `device`)."""
     for _ in range(warmup):
         fn()
+    synchronize(device)
     times = []
     for _ in range(runs):
         start = time.perf_counter()
         fn()
+        synchronize(device)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
 
-def matmul_peak_gflops(threads: int, dtype=torch.float32, n: int = 2048, reps: int = 10) -> float:
-    """Achieved GFLOP/s of a large square matmul with `threads` threads (the practical peak)."""
+def matmul_peak_gflops(threads: int, dtype=torch.float32, n: int | None = None, reps: int = 10,
+                       device: torch.device | str = "cpu") -> float:
+    """Achieved GFLOP/s of a large square matmul with `threads` CPU threads or on a GPU (the
+    practical peak; on CUDA fp32 runs as TF32 when torch allows it, as mtbrl's device does)."""
+    device = torch.device(device)
+    n = n or (8192 if device.type == "cuda" else 2048)
     previous = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+        a = torch.randn(n, n, dtype=dtype, device=device)
+        b = torch.randn(n, n, dtype=dtype, device=device)
 
         def run():
             for _ in range(reps):
                 a @ b
 
-        seconds = median_time(run, runs=5, warmup=1)
+        seconds = median_time(run, runs=5, warmup=1, device=device)
         return 2 * n**3 * reps / seconds / 1e9
     finally:
         torch.set_num_threads(previous)

@@ -61,6 +61,7 @@ def gpu_request(amount: float, device: str, key: str) -> float:
     if amount <= 0:
         raise ConfigError(f"device is {device!r} but {key} is 0: a Ray task sees a GPU only "
                           "if it asks for one; set it above 0 or use device auto")
+    ensure_ray()  # the cluster the tasks will run on (a no-op once connected)
     have = ray.cluster_resources().get("GPU", 0.0)
     if have <= 0:
         if device == "auto":

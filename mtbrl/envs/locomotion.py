@@ -4,10 +4,19 @@ Each environment subclasses gymnasium's v5 class (its XML asset, reset noise and
 overrides ``step`` for the task's reward. ``info`` holds every reward term as ``reward_*``; the reward is
 their sum. Survive bonuses are constants, paid on every step including a terminating one (SPEC.md's
 formulas and the official code; gymnasium's v5 pays them only while healthy).
+
+Where the official runs' physics differed from gymnasium v5 (SPEC.md, "Fidelity"): HalfCheetah loads
+``assets/half_cheetah.xml`` (gymnasium's model with a geom density instead of the deprecated settotalmass,
+same masses and inertias); WalkerParam steps at dt 0.016 s (timestep 0.004, frame skip 4, as the
+official walker2d.xml); Ant and Humanoid take ``contact_forces`` "zero" (the default: cfrc_ext never
+computed, as under mujoco-py 2.0, so contact costs and contact observations are 0) or "live" (gymnasium
+v5's). Every env accepts ``contact_forces`` (HalfCheetah and Walker2d have no contact terms). The actions
+here are in the model's control range; ``make_env`` normalises them to [-1, 1].
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import mujoco
@@ -22,21 +31,45 @@ from gymnasium.spaces import Box
 from mtbrl.envs.tasks import TaskEnvMixin, walker_defaults
 
 
+HALF_CHEETAH_XML = os.path.join(os.path.dirname(__file__), "assets", "half_cheetah.xml")
+WALKER_TIMESTEP = 0.004  # the official walker2d.xml's (gymnasium's walker2d_v5.xml has 0.002)
+WALKER_FRAME_SKIP = 4
+
+
 def _unit(angle: float) -> np.ndarray:
     return np.array([np.cos(angle), np.sin(angle)])
+
+
+class _ContactForces:
+    """``contact_forces="zero"``: the step never calls ``mujoco.mj_rnePostConstraint``, the only place
+    that fills ``data.cfrc_ext`` in these models (no force sensors), so it stays 0 from every reset, as it
+    did under mujoco-py 2.0 in the official runs: contact cost 0 and the contact block of the observation
+    0. ``"live"``: gymnasium v5's step, which computes it after every step."""
+
+    _contact_forces: str
+
+    def _step_mujoco_simulation(self, ctrl, n_frames):
+        if self._contact_forces == "live":
+            super()._step_mujoco_simulation(ctrl, n_frames)
+            return
+        self.data.ctrl[:] = ctrl
+        mujoco.mj_step(self.model, self.data, nstep=n_frames)
 
 
 class HalfCheetahVelEnv(TaskEnvMixin, HalfCheetahEnv):
     """HalfCheetah-v5 running at a target velocity g: reward -|v_x - g| - 0.05*sum(a^2), never terminates.
 
-    Observation (20-d, the official code's): qpos[1:], qvel, the torso body position.
+    Observation (20-d, the official code's): qpos[1:], qvel, the torso body position. The model is
+    ``assets/half_cheetah.xml`` (gymnasium's, with a density in place of the deprecated settotalmass).
     """
 
     distribution = "HalfCheetahVel"
 
-    def __init__(self, task: Any = None, **kwargs: Any):
-        super().__init__(ctrl_cost_weight=0.05, **kwargs)
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+    def __init__(self, task: Any = None, contact_forces: str = "zero", xml_file: str = HALF_CHEETAH_XML,
+                 **kwargs: Any):
+        self._set_contact_forces(contact_forces)  # no contact terms: accepted, changes nothing
+        super().__init__(xml_file=xml_file, ctrl_cost_weight=0.05, **kwargs)
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, xml_file=xml_file, **kwargs)
         self.observation_space = Box(-np.inf, np.inf, shape=(20,), dtype=np.float64)
         self._init_task(task)
 
@@ -59,12 +92,12 @@ class HalfCheetahVelEnv(TaskEnvMixin, HalfCheetahEnv):
                                     "velocity": velocity, "goal_velocity": self._goal_velocity})
 
 
-class _AntTaskEnv(TaskEnvMixin, AntEnv):
+class _AntTaskEnv(TaskEnvMixin, _ContactForces, AntEnv):
     """Ant-v5 with the torso's xy velocity (torso body position before/after, over dt) in ``step``."""
 
     def _torso_step(self, action) -> tuple[np.ndarray, np.ndarray]:
         xy_before = self.data.body("torso").xpos[:2].copy()
-        self.do_simulation(action, self.frame_skip)  # gymnasium v5 runs mj_rnePostConstraint: cfrc_ext is set
+        self.do_simulation(action, self.frame_skip)  # cfrc_ext computed only with contact_forces="live"
         xy_after = self.data.body("torso").xpos[:2].copy()
         return xy_after, (xy_after - xy_before) / self.dt
 
@@ -72,15 +105,16 @@ class _AntTaskEnv(TaskEnvMixin, AntEnv):
 class AntDirEnv(_AntTaskEnv):
     """Ant-v5 walking in direction g (radians), standard 105-d observation.
 
-    Reward v_xy . (cos g, sin g) - 0.5*sum(a^2) - 5e-4*sum(clip(cfrc_ext, -1, 1)^2) + 1;
-    terminates when the torso z leaves [0.2, 1.0].
+    Reward v_xy . (cos g, sin g) - 0.5*sum(a^2) - 5e-4*sum(clip(cfrc_ext, -1, 1)^2) + 1 (the contact
+    term 0 with ``contact_forces="zero"``); terminates when the torso z leaves [0.2, 1.0].
     """
 
     distribution = "AntDir"
 
-    def __init__(self, task: Any = None, **kwargs: Any):
+    def __init__(self, task: Any = None, contact_forces: str = "zero", **kwargs: Any):
+        self._set_contact_forces(contact_forces)
         super().__init__(ctrl_cost_weight=0.5, contact_cost_weight=5e-4, healthy_z_range=(0.2, 1.0), **kwargs)
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, **kwargs)
         self._init_task(task)
 
     def _apply_task(self) -> None:
@@ -101,16 +135,17 @@ class AntDirEnv(_AntTaskEnv):
 class AntGoalEnv(_AntTaskEnv):
     """Ant-v5 walking to goal g = (x, y); 107-d observation with the full qpos (x, y included).
 
-    Reward -L1(xy_torso_after - g) - 0.1*sum(a^2) - 5e-4*sum(clip(cfrc_ext, -1, 1)^2), no survive bonus;
-    never terminates.
+    Reward -L1(xy_torso_after - g) - 0.1*sum(a^2) - 5e-4*sum(clip(cfrc_ext, -1, 1)^2) (the contact term 0
+    with ``contact_forces="zero"``), no survive bonus; never terminates.
     """
 
     distribution = "AntGoal"
 
-    def __init__(self, task: Any = None, **kwargs: Any):
+    def __init__(self, task: Any = None, contact_forces: str = "zero", **kwargs: Any):
+        self._set_contact_forces(contact_forces)
         super().__init__(ctrl_cost_weight=0.1, contact_cost_weight=5e-4, terminate_when_unhealthy=False,
                          exclude_current_positions_from_observation=False, **kwargs)
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, **kwargs)
         self._init_task(task)
 
     def _apply_task(self) -> None:
@@ -128,10 +163,12 @@ class AntGoalEnv(_AntTaskEnv):
         return self._finish(terms, {**self._planar_info(xy_velocity), "goal_distance": goal_distance})
 
 
-class HumanoidDirEnv(TaskEnvMixin, HumanoidEnv):
-    """Humanoid-v5 walking in direction g (radians), standard 348-d observation, actions in [-0.4, 0.4].
+class HumanoidDirEnv(TaskEnvMixin, _ContactForces, HumanoidEnv):
+    """Humanoid-v5 walking in direction g (radians), standard 348-d observation, actions in [-0.4, 0.4]
+    (``make_env`` rescales [-1, 1] to it; the control cost is on these raw controls).
 
-    Reward w * v_xy . (cos g, sin g) - 0.1*sum(ctrl^2) - min(5e-7*sum(cfrc_ext^2), 10) + 5, w = 0.25 here
+    Reward w * v_xy . (cos g, sin g) - 0.1*sum(ctrl^2) - min(5e-7*sum(cfrc_ext^2), 10) + 5 (the contact
+    term, and the cfrc_ext block of the observation, 0 with ``contact_forces="zero"``), w = 0.25 here
     (the original task, too easy per the paper's appendix G) and 1.25 for HumanoidDir-M; terminates when
     qpos[2] (torso z) leaves [1, 2]. The position is the mass-weighted centre of all bodies and, as in
     gym's Humanoid-v2 and the paper, its displacement is divided by model.opt.timestep (0.003 s), NOT by
@@ -142,10 +179,11 @@ class HumanoidDirEnv(TaskEnvMixin, HumanoidEnv):
     distribution = "HumanoidDir"
     forward_weight = 0.25
 
-    def __init__(self, task: Any = None, **kwargs: Any):
+    def __init__(self, task: Any = None, contact_forces: str = "zero", **kwargs: Any):
+        self._set_contact_forces(contact_forces)
         super().__init__(ctrl_cost_weight=0.1, contact_cost_weight=5e-7, contact_cost_range=(-np.inf, 10.0),
                          healthy_z_range=(1.0, 2.0), **kwargs)
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, **kwargs)
         self._init_task(task)
 
     def _apply_task(self) -> None:
@@ -184,13 +222,18 @@ class WalkerParamEnv(TaskEnvMixin, Walker2dEnv):
     |qpos[2]| < 1. ``task=None`` is the model's own parameters. After writing the arrays ``set_task`` calls
     ``mujoco.mj_setConst`` so the derived model constants (subtree masses, inverse weights used by the
     constraint solver) match them, as compiling an XML with those values would; the joint state is kept.
+    The control interval is the official one, dt = 0.016 s: timestep 0.004 (the official walker2d.xml;
+    gymnasium's has 0.002), frame skip 4 (rand_param_envs built every model with 4).
     """
 
     distribution = "WalkerParam"
 
-    def __init__(self, task: Any = None, **kwargs: Any):
-        super().__init__(**kwargs)
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+    def __init__(self, task: Any = None, contact_forces: str = "zero", **kwargs: Any):
+        self._set_contact_forces(contact_forces)  # no contact terms: accepted, changes nothing
+        super().__init__(frame_skip=WALKER_FRAME_SKIP, **kwargs)
+        self.model.opt.timestep = WALKER_TIMESTEP
+        self.metadata = {**self.metadata, "render_fps": int(np.round(1.0 / self.dt))}
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, **kwargs)
         self._init_task(task)
 
     def _init_task(self, task: Any) -> None:

@@ -28,14 +28,15 @@ class UmazeGoalEnv(TaskEnvMixin, MujocoEnv, utils.EzPickle):
     distribution = "UmazeGoal-M"
     metadata = {"render_modes": ["human", "rgb_array", "depth_array", "rgbd_tuple"], "render_fps": 100}
 
-    def __init__(self, task: Any = None, **kwargs: Any):
+    def __init__(self, task: Any = None, contact_forces: str = "zero", **kwargs: Any):
+        self._set_contact_forces(contact_forces)  # no contact terms: accepted, changes nothing
         MujocoEnv.__init__(
             self, os.path.join(os.path.dirname(__file__), "assets", "umaze.xml"), frame_skip=1,
             observation_space=Box(-np.inf, np.inf, shape=(4,), dtype=np.float64),
             default_camera_config={"distance": 7.0, "elevation": -90.0, "lookat": np.array([3.0, 3.0, 0.0])},
             **kwargs,
         )
-        utils.EzPickle.__init__(self, task=task, **kwargs)
+        utils.EzPickle.__init__(self, task=task, contact_forces=contact_forces, **kwargs)
         self._offset = self.model.body("particle").pos[:2].copy()
         self._init_task(task)
 

@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 from gymnasium.envs.mujoco.mujoco_env import expand_model_path
 
-from mtbrl.envs.spec import DISTRIBUTIONS, get_distribution
+from mtbrl.envs.spec import CONTACT_FORCES, DISTRIBUTIONS, get_distribution
 from mtbrl.errors import TaskError
 
 
@@ -133,23 +133,33 @@ def _directions(rng: np.random.Generator, n: int, ood: bool) -> np.ndarray:
     return rng.uniform(2 * math.pi / 3, math.pi, n) if ood else rng.uniform(0.0, 2 * math.pi / 3, n)
 
 
-def sample_tasks(name: str, n: int, seed: int | None = None, ood: bool = False) -> list:
-    """``n`` fresh tasks from ``name``'s distribution (deterministic in ``seed``), in JSON form.
+HALF_CHEETAH_VELOCITIES = {"train": (0.0, 1.5), "test": (0.5, 1.5), "ood": (1.5, 2.5)}
 
-    HalfCheetahVel g ~ U(0.5, 1.5) (OOD U(1.5, 2.5)); AntDir, HumanoidDir(-M): angle, see ``_directions``;
-    AntGoal: angle as AntDir, radius 3*sqrt(U(0, 1)); UmazeGoal-M (no OOD): the first ceil(n/2) goals with
-    x ~ U(0.4, 1.2), the rest x ~ U(2.4, 3.2), y ~ U(1, 2); WalkerParam: see ``_sample_params``.
+
+def sample_tasks(name: str, n: int, seed: int | None = None, split: str = "train") -> list:
+    """``n`` fresh tasks of ``split`` ("train", "test" or "ood") from ``name``'s distribution
+    (deterministic in ``seed``), in JSON form.
+
+    HalfCheetahVel g ~ U(0, 1.5) for training tasks and U(0.5, 1.5) for test tasks, as the official
+    generator drew them, OOD U(1.5, 2.5); AntDir, HumanoidDir(-M): angle, see ``_directions``; AntGoal:
+    angle as AntDir, radius 3*sqrt(U(0, 1)); UmazeGoal-M (no OOD): the first ceil(n/2) goals with
+    x ~ U(0.4, 1.2), the rest x ~ U(2.4, 3.2), y ~ U(1, 2); WalkerParam: see ``_sample_params``. Apart
+    from HalfCheetahVel, training and test tasks come from the same distribution.
     """
     spec = get_distribution(name)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
         raise TaskError(f"number of tasks must be a non-negative integer, got {n!r}")
-    if ood and "ood" not in spec.splits:
-        raise TaskError(f"{name} has no out-of-distribution tasks; available splits: {', '.join(spec.splits)}")
+    if split not in spec.splits:
+        if split == "ood":
+            raise TaskError(f"{name} has no out-of-distribution tasks; available splits: "
+                            f"{', '.join(spec.splits)}")
+        raise TaskError(f"split {split!r} does not exist for {name}; available: {', '.join(spec.splits)}")
+    ood = split == "ood"
     rng = np.random.default_rng(seed)
     if name == "WalkerParam":
         return _sample_params(rng, n, ood)
     if name == "HalfCheetahVel":
-        return rng.uniform(1.5, 2.5, n).tolist() if ood else rng.uniform(0.5, 1.5, n).tolist()
+        return rng.uniform(*HALF_CHEETAH_VELOCITIES[split], n).tolist()
     if name == "AntGoal":
         angle = _directions(rng, n, ood)
         radius = 3.0 * np.sqrt(rng.uniform(0.0, 1.0, n))
@@ -190,6 +200,12 @@ class TaskEnvMixin:
 
     def _apply_task(self) -> None:
         raise NotImplementedError
+
+    def _set_contact_forces(self, contact_forces: str) -> None:
+        """The ``contact_forces`` env option (see ``locomotion.py``); raises TaskError on another value."""
+        if contact_forces not in CONTACT_FORCES:
+            raise TaskError(f"contact_forces must be one of {', '.join(CONTACT_FORCES)}, got {contact_forces!r}")
+        self._contact_forces = contact_forces
 
     def _finish(self, terms: dict, info: dict, terminated: bool = False):
         """The step's return: reward = the sum of its named terms, all of them also in ``info``."""

@@ -1,7 +1,9 @@
 """Typed configs for every stage, the three presets, YAML in and YAML out.
 
-Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and per-distribution
-`distributions:` overrides); this module only knows the shapes. Unknown keys and wrong types are a
+Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and optional
+per-distribution `distributions:` overrides), over the per-distribution constants of each
+distribution's spec (`mtbrl/envs/spec.py`: Table 9's interactions, the SAC and BCQ lengths, Table 2's
+thresholds); this module only knows the shapes. Unknown keys and wrong types are a
 `ConfigError` naming the file and the dotted key, raised before anything runs.
 """
 
@@ -24,6 +26,19 @@ from mtbrl.errors import ConfigError
 PRESETS = ("tiny", "quickstart", "paper")
 DISTILL_METHODS = ("full", "no_relabelling", "no_triplet", "neither")
 METHODS = (*DISTILL_METHODS, "contextual_bcq", "pearl", "single_task_bcq")
+# `init`: "torch" (PyTorch's default) or "rlkit", the official networks' (mtbrl/nets/mlp.py)
+Init = Literal["torch", "rlkit"]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """How every environment of a run is built (`make_env`'s options, SPEC.md "Fidelity").
+
+    contact_forces "zero": cfrc_ext is never computed, as under mujoco-py 2.0 in the official runs
+    (Ant and Humanoid contact costs and contact observations 0); "live": gymnasium v5's.
+    """
+
+    contact_forces: Literal["zero", "live"] = "zero"
 
 
 @dataclass(frozen=True)
@@ -88,6 +103,7 @@ class EnsembleConfig:
     lr: float = 3e-4
     batch_size: int = 128
     steps: int = 4_000
+    init: Init = "torch"
 
 
 @dataclass(frozen=True)
@@ -125,6 +141,7 @@ class DistillConfig:
     nr_contexts: int = 10  # "no_relabelling": candidate contexts per task (Table 5)
     full_context_size: int = 128  # "no_relabelling" and "neither" (Tables 5, 7)
     precision: Literal["fp32", "bf16"] = "fp32"
+    init: Init = "torch"  # q_phi and the students Q_D, G_D, xi_D
 
 
 @dataclass(frozen=True)
@@ -201,6 +218,7 @@ class ExperimentConfig:
     seed: int = 0
     data_seed: int = 0
     n_train_tasks: int | None = None  # None: every training task of the paper's set
+    env: EnvConfig = field(default_factory=EnvConfig)
     collect: CollectConfig = field(default_factory=CollectConfig)
     teachers: TeachersConfig = field(default_factory=TeachersConfig)
     distill: DistillConfig = field(default_factory=DistillConfig)
@@ -326,18 +344,30 @@ def preset_path(preset: str) -> Path:
     return Path(str(resources.files("mtbrl") / "presets" / f"{preset}.yaml"))
 
 
-def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
-    """The preset's defaults merged with its per-distribution overrides, then `top` keys."""
+def distribution_constants(distribution: str) -> dict:
+    """The per-distribution constants of `distribution`'s spec (mtbrl/envs/spec.py, their one
+    place) as the config keys they set: the layer under every preset, which changes only scale."""
     from mtbrl.envs import get_distribution
 
-    get_distribution(distribution)  # unknown names fail here, with the list of known ones
+    spec = get_distribution(distribution)  # unknown names fail here, with the list of known ones
+    return {"collect": {"interactions": spec.interactions, "sac_steps": spec.sac_steps},
+            "teachers": {"bcq": {"steps": spec.bcq_steps}},
+            "distill": {"reward_threshold": spec.reward_threshold,
+                        "next_state_threshold": spec.next_state_threshold}}
+
+
+def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
+    """The distribution's constants, then the preset's defaults and its per-distribution
+    overrides, then `top` keys."""
+    constants = distribution_constants(distribution)
     path = preset_path(preset)
     raw = yaml.safe_load(path.read_text()) or {}
     unknown = set(raw) - {"defaults", "distributions"}
     if unknown:
         raise ConfigError(f"{path.name}: unknown key '{sorted(unknown)[0]}'; "
                           "expected one of: defaults, distributions")
-    data = _merge(raw.get("defaults", {}), (raw.get("distributions") or {}).get(distribution, {}))
+    data = _merge(_merge(constants, raw.get("defaults", {})),
+                  (raw.get("distributions") or {}).get(distribution, {}))
     data = _merge(data, {"distribution": distribution, "preset": preset, **top})
     return validate(from_dict(ExperimentConfig, data, path.name), path.name)
 

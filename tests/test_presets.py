@@ -1,11 +1,12 @@
 """The paper preset equals ../shared/SPEC.md number by number (no test runs it); the other
-presets load for every distribution; configs reject unknown keys and wrong types."""
+presets load for every distribution and keep its constants; configs reject unknown keys and wrong types."""
 
 from __future__ import annotations
 
 import pytest
+import yaml
 
-from mtbrl.config import load_preset, load_yaml, dump_yaml
+from mtbrl.config import load_preset, load_yaml, dump_yaml, preset_path
 from mtbrl.envs import DISTRIBUTIONS
 from mtbrl.errors import ConfigError
 
@@ -14,9 +15,9 @@ INTERACTIONS = {"HalfCheetahVel": 60_000, "AntDir": 200_000, "AntGoal": 300_000,
                 "HumanoidDir-M": 600_000, "HumanoidDir": 600_000, "UmazeGoal-M": 30_000}
 SAC_STEPS = {"HalfCheetahVel": 60_000, "AntDir": 600_000, "AntGoal": 600_000, "WalkerParam": 400_000,
              "HumanoidDir-M": 600_000, "HumanoidDir": 600_000, "UmazeGoal-M": 60_000}
-# SPEC.md, "Stage 1": BCQ training length in the official code
+# SPEC.md, "Stage 1": BCQ training length in the official code; "Fidelity": HumanoidDir (original) 125K
 BCQ_STEPS = {"HalfCheetahVel": 50_000, "UmazeGoal-M": 50_000, "AntGoal": 100_000, "WalkerParam": 100_000,
-             "AntDir": 125_000, "HumanoidDir-M": 250_000, "HumanoidDir": 250_000}
+             "AntDir": 125_000, "HumanoidDir-M": 250_000, "HumanoidDir": 125_000}
 # SPEC.md, "Stage 2": reward ensemble thresholds
 THRESHOLDS = {"AntDir": 0.1, "AntGoal": 0.1, "WalkerParam": 0.1, "HumanoidDir-M": 0.2, "HumanoidDir": 0.2,
               "HalfCheetahVel": 0.05, "UmazeGoal-M": 0.02}
@@ -25,6 +26,7 @@ THRESHOLDS = {"AntDir": 0.1, "AntGoal": 0.1, "WalkerParam": 0.1, "HumanoidDir-M"
 @pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
 def test_paper_preset_equals_spec(name):
     cfg = load_preset("paper", name)
+    assert cfg.env.contact_forces == "zero"  # SPEC.md "Fidelity": cfrc_ext as mujoco-py 2.0 had it
     c = cfg.collect
     assert (c.interactions, c.sac_steps) == (INTERACTIONS[name], SAC_STEPS[name])
     assert c.random_steps == 10_000 and c.updates_per_step == 1 and c.horizon is None
@@ -39,6 +41,7 @@ def test_paper_preset_equals_spec(name):
     r, n = cfg.teachers.reward_ensemble, cfg.teachers.next_state_ensemble
     assert (r.members, r.hidden, r.lr, r.batch_size, r.steps) == (20, (128,), 3e-4, 128, 4_000)
     assert (n.members, n.hidden, n.lr, n.batch_size, n.steps) == (20, (256,) * 6, 3e-4, 128, 20_000)
+    assert r.init == n.init == cfg.distill.init == "rlkit"  # the official rlkit Mlp initialisation
     d = cfg.distill
     assert (d.latent_dim, d.encoder_hidden) == (20, (200, 200, 200))
     assert (d.q_hidden, d.g_hidden, d.xi_hidden) == ((1024,) * 9, (1024,) * 7, (1024,) * 8)
@@ -60,6 +63,31 @@ def test_paper_preset_equals_spec(name):
     t = cfg.transfer
     assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
     assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)
+
+
+CONSTANT_KEYS = ("interactions", "sac_steps", "reward_threshold", "next_state_threshold")
+
+
+@pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])
+def test_presets_change_only_scale(preset):
+    """Every distribution's constants (Table 2's thresholds, Table 9's interactions, the BCQ lengths)
+    have one place, its spec: no preset file holds a per-distribution copy of them or a threshold, and
+    every preset has each distribution's thresholds."""
+    raw = yaml.safe_load(preset_path(preset).read_text())
+
+    def keys(node, path=""):
+        for key, value in (node or {}).items():
+            yield f"{path}{key}"
+            if isinstance(value, dict):
+                yield from keys(value, f"{path}{key}.")
+
+    per_distribution = list(keys(raw.get("distributions")))
+    assert not [k for k in per_distribution if k.split(".")[-1] in CONSTANT_KEYS or k.endswith("bcq.steps")]
+    assert not [k for k in keys(raw["defaults"]) if k.endswith("_threshold")]
+    for name in DISTRIBUTIONS:
+        d = load_preset(preset, name).distill
+        assert d.reward_threshold == THRESHOLDS[name]
+        assert d.next_state_threshold == (0.2 if name == "WalkerParam" else None)
 
 
 @pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])

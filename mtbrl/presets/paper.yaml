@@ -1,6 +1,9 @@
 # The paper's numbers (../shared/SPEC.md), meant for a GPU box or a cluster.
-# tests/test_presets.py checks every number here against SPEC.md.
+# tests/test_presets.py checks every number here against SPEC.md. The per-distribution constants
+# (Table 9's interactions, SAC and BCQ lengths, Table 2's thresholds) are in mtbrl/envs/spec.py,
+# their one place; load_preset puts them under every preset.
 defaults:
+  env: {contact_forces: zero}  # cfrc_ext as the official runs had it (mujoco-py 2.0: always 0)
   collect:
     random_steps: 10000
     updates_per_step: 1
@@ -28,13 +31,14 @@ defaults:
       lmbda: 0.75
       n_candidates: 10
       select_best_by_online_return: false
-    reward_ensemble: {members: 20, hidden: [128], lr: 3.0e-4, batch_size: 128, steps: 4000}
+    reward_ensemble: {members: 20, hidden: [128], lr: 3.0e-4, batch_size: 128, steps: 4000, init: rlkit}
     next_state_ensemble:
       members: 20
       hidden: [256, 256, 256, 256, 256, 256]
       lr: 3.0e-4
       batch_size: 128
       steps: 20000
+      init: rlkit
   distill:
     latent_dim: 20
     encoder_hidden: [200, 200, 200]
@@ -52,6 +56,7 @@ defaults:
     nr_contexts: 10
     full_context_size: 128
     precision: fp32
+    init: rlkit  # the official rlkit Mlp's initialisation for q_phi and the students
   contextual_bcq:
     critic_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
     vae_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024]
@@ -88,32 +93,3 @@ defaults:
       batch_size: 256
       separate_critic_batches: true
       policy_target_rate: 0.1
-distributions:
-  HalfCheetahVel:
-    collect: {interactions: 60000, sac_steps: 60000}
-    teachers: {bcq: {steps: 50000}}
-    distill: {reward_threshold: 0.05}
-  AntDir:
-    collect: {interactions: 200000, sac_steps: 600000}
-    teachers: {bcq: {steps: 125000}}
-    distill: {reward_threshold: 0.1}
-  AntGoal:
-    collect: {interactions: 300000, sac_steps: 600000}
-    teachers: {bcq: {steps: 100000}}
-    distill: {reward_threshold: 0.1}
-  WalkerParam:
-    collect: {interactions: 300000, sac_steps: 400000}
-    teachers: {bcq: {steps: 100000}}
-    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
-  HumanoidDir-M:
-    collect: {interactions: 600000, sac_steps: 600000}
-    teachers: {bcq: {steps: 250000}}
-    distill: {reward_threshold: 0.2}
-  HumanoidDir:
-    collect: {interactions: 600000, sac_steps: 600000}
-    teachers: {bcq: {steps: 250000}}
-    distill: {reward_threshold: 0.2}
-  UmazeGoal-M:
-    collect: {interactions: 30000, sac_steps: 60000}
-    teachers: {bcq: {steps: 50000}}
-    distill: {reward_threshold: 0.02}

@@ -29,7 +29,6 @@ defaults:
     q_hidden: [128, 128, 128]
     g_hidden: [512, 512, 512]
     xi_hidden: [128, 128, 128]
-    reward_threshold: 0.05
   contextual_bcq:  # sized as Q_D, G_D and xi_D (SPEC.md, Baselines)
     critic_hidden: [128, 128, 128]
     vae_hidden: [512, 512, 512]
@@ -49,11 +48,3 @@ defaults:
       batch_size: 128
       separate_critic_batches: true
       policy_target_rate: 0.1
-distributions:
-  WalkerParam:
-    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
-  AntDir: {distill: {reward_threshold: 0.1}}
-  AntGoal: {distill: {reward_threshold: 0.1}}
-  HumanoidDir-M: {distill: {reward_threshold: 0.2}}
-  HumanoidDir: {distill: {reward_threshold: 0.2}}
-  UmazeGoal-M: {distill: {reward_threshold: 0.02}}

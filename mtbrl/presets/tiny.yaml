@@ -28,7 +28,6 @@ defaults:
     context_size: 16
     full_context_size: 32
     nr_contexts: 3
-    reward_threshold: 0.05
   contextual_bcq:
     critic_hidden: [64, 64]
     vae_hidden: [64, 64]
@@ -50,11 +49,3 @@ defaults:
       batch_size: 32
       separate_critic_batches: true
       policy_target_rate: 0.1
-distributions:
-  WalkerParam:
-    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
-  AntDir: {distill: {reward_threshold: 0.1}}
-  AntGoal: {distill: {reward_threshold: 0.1}}
-  HumanoidDir-M: {distill: {reward_threshold: 0.2}}
-  HumanoidDir: {distill: {reward_threshold: 0.2}}
-  UmazeGoal-M: {distill: {reward_threshold: 0.02}}

@@ -32,10 +32,10 @@ class Students(nn.Module):
         latent, nu_dim = cfg.latent_dim, 2 * act_dim
         self.max_action, self.phi, self.nu_dim = max_action, phi, nu_dim
         self.n_candidates = n_candidates or cfg.n_candidates
-        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent, cfg.encoder_hidden)
-        self.q = MLP(obs_dim + act_dim + latent, cfg.q_hidden, 1)
-        self.g = MLP(obs_dim + nu_dim + latent, cfg.g_hidden, act_dim)
-        self.xi = MLP(obs_dim + act_dim + latent, cfg.xi_hidden, act_dim)
+        self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent, cfg.encoder_hidden, cfg.init)
+        self.q = MLP(obs_dim + act_dim + latent, cfg.q_hidden, 1, cfg.init)
+        self.g = MLP(obs_dim + nu_dim + latent, cfg.g_hidden, act_dim, cfg.init)
+        self.xi = MLP(obs_dim + act_dim + latent, cfg.xi_hidden, act_dim, cfg.init)
 
     def generate(self, obs, nu, z) -> torch.Tensor:
         return self.max_action * torch.tanh(self.g(obs, nu, z))

@@ -66,11 +66,12 @@ def product_of_gaussians(mean: torch.Tensor, var: torch.Tensor,
 class ContextEncoder(nn.Module):
     """q_phi(z | c): per-transition MLP (s, a, r, s') -> (mu, softplus sigma^2), then a product."""
 
-    def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200)):
+    def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200),
+                 init: str = "torch"):
         super().__init__()
         self.latent_dim = latent_dim
         self.transition_dim = transition_dim
-        self.net = MLP(transition_dim, hidden, 2 * latent_dim)
+        self.net = MLP(transition_dim, hidden, 2 * latent_dim, init)
 
     def factors(self, context: torch.Tensor) -> Gaussian:
         mean, raw = self.net(context).chunk(2, dim=-1)

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mtbrl.nets.mlp import MLP
+from mtbrl.nets.mlp import MLP, apply_init
 
 
 class EnsembleLinear(nn.Module):
@@ -32,15 +32,18 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """E MLPs of identical shape evaluated together; input (E, B, in) or (B, in) (shared)."""
+    """E MLPs of identical shape evaluated together; input (E, B, in) or (B, in) (shared).
+    `init` as MLP's ("torch" or "rlkit")."""
 
-    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int):
+    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int,
+                 init: str = "torch"):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
         self.members = members
         self.layers = nn.ModuleList(
             EnsembleLinear(members, a, b) for a, b in zip(dims[:-1], dims[1:])
         )
+        apply_init(self.layers, init)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         """Inputs (E, B, d) per member or (B, d) shared; several are concatenated."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -13,12 +14,14 @@ class MLP(nn.Module):
 
     The paper writes its networks as "MLP with n hidden layers of w nodes, ReLU" (Tables 2-4);
     `MLP(d, [w] * n, out)` is exactly that. Inputs are concatenated when several are given.
+    `init`: "torch" (nn.Linear's default) or "rlkit" (the official code's, see `rlkit_init_`).
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int):
+    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, init: str = "torch"):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        apply_init(self.layers, init)
 
     @property
     def in_dim(self) -> int:
@@ -33,6 +36,35 @@ class MLP(nn.Module):
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: an affine map's backward does not need its output
         return self.layers[-1](x)
+
+
+INITS = ("torch", "rlkit")
+RLKIT_LAST_LAYER = 3e-3  # rlkit Mlp's init_w
+RLKIT_HIDDEN_BIAS = 0.1  # rlkit Mlp's b_init_value
+
+
+def rlkit_init_(layers: Sequence[nn.Module]) -> None:
+    """The official rlkit Mlp's initialisation, in place (SPEC.md, "Fidelity"): hidden weights
+    U(-1/sqrt(f), 1/sqrt(f)) with f = size(0) of torch's (out, in) weight, i.e. the layer's OUTPUT
+    width (rlkit's `fanin_init` reads size(0); kept as the official runs had it), hidden biases 0.1,
+    the last layer's weights and biases U(-3e-3, 3e-3). Works on nn.Linear and on EnsembleLinear
+    (weight (E, in, out): every member drawn the same way)."""
+    with torch.no_grad():
+        for layer in layers[:-1]:
+            out_width = layer.weight.shape[0] if isinstance(layer, nn.Linear) else layer.weight.shape[-1]
+            bound = 1.0 / math.sqrt(out_width)
+            layer.weight.uniform_(-bound, bound)
+            layer.bias.fill_(RLKIT_HIDDEN_BIAS)
+        layers[-1].weight.uniform_(-RLKIT_LAST_LAYER, RLKIT_LAST_LAYER)
+        layers[-1].bias.uniform_(-RLKIT_LAST_LAYER, RLKIT_LAST_LAYER)
+
+
+def apply_init(layers: Sequence[nn.Module], init: str) -> None:
+    """`init` "torch": leave the layers' default initialisation; "rlkit": `rlkit_init_`."""
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    if init == "rlkit":
+        rlkit_init_(layers)
 
 
 def soft_update(target: nn.Module, online: nn.Module, rate: float) -> None:

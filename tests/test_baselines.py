@@ -135,3 +135,31 @@ def test_full_model_g_and_xi_do_not_push_gradients_into_z():
     assert all(g is None or torch.all(g == 0) for g in gx)
     gq = torch.autograd.grad(losses["q"].sum(), params, allow_unused=True)
     assert any(g is not None and g.abs().sum() > 0 for g in gq)
+
+
+
+def test_full_logs_the_acceptance_of_every_task():
+    """Per step, per task i, the fraction of the other tasks' context transitions that i's ensembles
+    accept (the official num_selected_trans_other_tasks as a fraction), and into the epoch's rows."""
+    import dataclasses
+
+    from mtbrl.algos.distill import ACCEPTED_PER_TASK
+    from mtbrl.pipeline.results import epoch_rows
+
+    algo = distill("full")
+    states = algo.streams.state_dict()
+    nc, d = algo.cfg.context_size, OBS + ACT
+    ctx = algo._gathered_context(nc)[:, 0].reshape(K * nc, -1)  # the context the step will draw
+    obs, act, nxt = ctx[:, :OBS], ctx[:, OBS:d], ctx[:, d + 1:]
+    threshold = algo.relabeller.reward(obs, act)[1].median().item()  # accepts about half
+    algo.cfg = dataclasses.replace(algo.cfg, reward_threshold=threshold)
+    accepted = algo.relabeller(obs, act, nxt, threshold)[2].reshape(K, K, nc)
+    expected = [accepted[i][torch.arange(K) != i].float().mean().item() for i in range(K)]
+    algo.streams.load_state_dict(states)
+    metrics = algo.train_step()
+    got = [metrics[f"{ACCEPTED_PER_TASK}{i}"] for i in range(K)]
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    assert 0 < np.mean(got) < 1
+    np.testing.assert_allclose(np.mean(got), metrics["accepted_frac"], rtol=1e-6)
+    row, = epoch_rows({}, "stage2", {"epoch": 0}, metrics, None)
+    np.testing.assert_allclose(row["accepted_frac_per_task"], got)

@@ -132,6 +132,21 @@ def test_relabelled_rewards_are_the_ensemble_mean_and_rejections_exactly_above_t
     assert 0 < accepted.sum() < accepted.numel()
 
 
+def test_ensemble_std_is_the_unbiased_one_as_the_official_code():
+    """torch.std's default (E - 1 in the denominator), in mean_std and in the batched relabeller."""
+    torch.manual_seed(0)
+    ensembles = [PredictionEnsemble(3, 2, target, EnsembleConfig(members=4, hidden=(8,)))
+                 for target in ("reward", "reward", "next_state")]
+    obs, act = torch.randn(30, 3), torch.randn(30, 2)
+    for e in ensembles:
+        with torch.no_grad():
+            members = e.predict(obs, act)
+        torch.testing.assert_close(e.mean_std(obs, act)[1], members.std(0, unbiased=True))
+    stacked = Relabeller(ensembles[:2], [ensembles[2], ensembles[2]])
+    torch.testing.assert_close(stacked.reward(obs, act)[1][1], ensembles[1].mean_std(obs, act)[1])
+    torch.testing.assert_close(stacked.next_state(obs, act)[1][0], ensembles[2].mean_std(obs, act)[1])
+
+
 def test_next_state_relabelling_uses_the_ensemble_mean_and_both_thresholds():
     """WalkerParam (Alg. 3 with dynamics): s' relabelled by the next-state ensemble's mean; a
     transition passes only where the reward std and the mean next-state std are both small."""

@@ -28,6 +28,9 @@ from mtbrl.nets import (EnsembleMLP, Gaussian, adam, concat_ensembles, kl_standa
                         product_of_gaussians)
 
 VARIANTS = ("full", "no_relabelling", "no_triplet", "neither")
+# train_step's metrics "accepted_frac_task_<i>": the fraction of the other tasks' context transitions
+# that task i's ensembles accepted this step (the official num_selected_trans_other_tasks / their number)
+ACCEPTED_PER_TASK = "accepted_frac_task_"
 
 
 class TeacherStack(nn.Module):
@@ -160,6 +163,8 @@ class MBMLDistill:
         posterior = product_of_gaussians(mean, var, mask)
         extra = {"accepted_frac": accepted.float().sum().item() / (kl_ * (self.k - 1) * nc),
                  "relabelled_context": selected.float().sum(dim=(1, 2)).mean().item()}
+        per_task = self.gather(accepted.float().sum(dim=(1, 2)) / ((self.k - 1) * nc))  # (K,)
+        extra.update({f"{ACCEPTED_PER_TASK}{i}": v for i, v in enumerate(per_task.tolist())})
         if self.variant == "no_triplet":
             return posterior, None, extra
         anchors = accepted if cfg.triplet_anchor == "accepted" else selected

@@ -37,7 +37,7 @@ class PredictionEnsemble(nn.Module):
             raise ValueError(f"target must be 'reward' or 'next_state', got {target!r}")
         self.target, self.cfg = target, cfg
         out_dim = 1 if target == "reward" else obs_dim
-        self.net = EnsembleMLP(cfg.members, obs_dim + act_dim, cfg.hidden, out_dim)
+        self.net = EnsembleMLP(cfg.members, obs_dim + act_dim, cfg.hidden, out_dim, cfg.init)
         self.x_norm = Normaliser(obs_dim + act_dim)
         self.y_norm = Normaliser(out_dim)
         self.register_buffer("steps", torch.zeros((), dtype=torch.long))
@@ -59,9 +59,10 @@ class PredictionEnsemble(nn.Module):
 
     @torch.no_grad()
     def mean_std(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean and std over members (Alg. 3 lines 3-4). With one member the std is 0."""
+        """Mean and std over members (Alg. 3 lines 3-4): the unbiased std (torch.std's default, E - 1
+        in the denominator), as the official code computed it. With one member the std is 0."""
         y = self.predict(obs, action)
-        std = y.std(0, unbiased=False) if self.cfg.members > 1 else torch.zeros_like(y[0])
+        std = y.std(0) if self.cfg.members > 1 else torch.zeros_like(y[0])
         return y.mean(0), std
 
     def loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor,
@@ -189,5 +190,5 @@ class _Stacked(nn.Module):
         y = y * self.y_norm_std + self.y_norm_mean
         if self.target == "next_state":
             y = obs + y
-        std = y.std(1, unbiased=False) if e > 1 else torch.zeros_like(y[:, 0])
+        std = y.std(1) if e > 1 else torch.zeros_like(y[:, 0])  # unbiased, as mean_std
         return y.mean(1), std

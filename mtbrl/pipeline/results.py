@@ -34,6 +34,9 @@ SCHEMA = pa.schema([
     ("loss", F64), ("q_loss", F64), ("g_loss", F64), ("xi_loss", F64), ("kl", F64),
     ("triplet_loss", F64), ("accepted_frac", F64), ("critic_loss", F64), ("actor_loss", F64),
     ("vae_loss", F64), ("policy_loss", F64),
+    # per training task i: the fraction of the other tasks' context transitions that i's ensembles
+    # accepted (the official num_selected_trans_other_tasks, as a fraction), epoch mean
+    ("accepted_frac_per_task", pa.list_(F64)),
     # evaluation on one task (task_index -1: an epoch without evaluation)
     ("split", STR), ("task_index", I64), ("task", STR), ("return", F64),
     ("first_episode_return", F64), ("episode_returns", pa.list_(F64)), ("mean_return", F64),
@@ -45,6 +48,8 @@ COLUMNS = SCHEMA.names
 METRIC_COLUMNS = ("loss", "q_loss", "g_loss", "xi_loss", "kl", "triplet_loss", "accepted_frac",
                   "critic_loss", "actor_loss", "vae_loss", "policy_loss")
 ROW_KEY = ("trial_id", "kind", "method", "epoch", "env_steps", "task_index")
+# columns added after the first tables were written: null in a table that predates them
+LATER_COLUMNS = ("accepted_frac_per_task",)
 
 
 def git_commit() -> str:
@@ -73,7 +78,7 @@ def identity(cfg, experiment: str, trial_id: str, params: dict | None = None,
         "policy_target_rate": cfg.transfer.sac.policy_target_rate,
         "params": json.dumps(params or {}, sort_keys=True, default=str),
         "package_version": __version__, "git_commit": git_commit(),
-        "config_hash": cfg.section_hash("distribution", "method", "seed", "data_seed", "collect",
+        "config_hash": cfg.section_hash("distribution", "method", "seed", "data_seed", "env", "collect",
                                         "teachers", "distill", "contextual_bcq", "pearl", "stage2",
                                         "evaluation", "transfer"),
         "stage0_s": stage_times[0], "stage1_s": stage_times[1],
@@ -84,8 +89,14 @@ def identity(cfg, experiment: str, trial_id: str, params: dict | None = None,
 def epoch_rows(ident: dict, kind: str, progress: dict, metrics: dict,
                evaluations: list[tuple[int, Any, Any]] | None, split: str = "test") -> list[dict]:
     """Rows of one epoch (or one evaluation point): one per evaluated task, or one without."""
+    from mtbrl.algos.distill import ACCEPTED_PER_TASK  # here: reading results needs no torch
+
     base = {**ident, "kind": kind, **progress,
             **{k: float(metrics[k]) for k in METRIC_COLUMNS if metrics.get(k) is not None}}
+    per_task = sorted((int(k[len(ACCEPTED_PER_TASK):]), float(v)) for k, v in metrics.items()
+                      if k.startswith(ACCEPTED_PER_TASK))
+    if per_task:
+        base["accepted_frac_per_task"] = [v for _, v in per_task]
     if not evaluations:
         return [{**base, "task_index": -1}]
     mean = sum(e.reported_return for _, _, e in evaluations) / len(evaluations)
@@ -103,6 +114,9 @@ def read_results(path: str | Path) -> pa.Table:
     """Read and validate a results file (one clear error for a missing or truncated one)."""
     path = Path(path)
     table = read_parquet(path, "results")
+    for name in LATER_COLUMNS:
+        if name not in table.column_names:
+            table = table.append_column(SCHEMA.field(name), pa.nulls(table.num_rows, SCHEMA.field(name).type))
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
         raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl results table")

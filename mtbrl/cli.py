@@ -67,8 +67,8 @@ def cmd_teachers(args) -> None:
 
 def run_dir_for(root: Path, cfg) -> Path:
     """One folder per (distribution, method, seed, config): rerunning the command resumes it."""
-    digest = cfg.section_hash("distribution", "method", "seed", "data_seed", "collect", "teachers",
-                              "distill", "contextual_bcq", "pearl", "stage2", "evaluation")
+    digest = cfg.section_hash("distribution", "method", "seed", "data_seed", "env", "collect",
+                              "teachers", "distill", "contextual_bcq", "pearl", "stage2", "evaluation")
     return root / "runs" / cfg.distribution / f"{cfg.method}-seed{cfg.seed}-{digest}"
 
 

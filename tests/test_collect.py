@@ -65,3 +65,22 @@ def test_sac_learns_to_track_the_target_velocity():
     errors = [-m["reward_forward"] for m in log.info_means]
     first, last = np.mean(errors[:3]), np.mean(errors[-5:])  # 200-step episodes
     assert last <= 0.5 * first, f"mean |v-g| first episodes {first:.3f}, last {last:.3f}"
+
+
+def test_humanoid_batches_hold_normalised_actions_and_say_so(tmp_path):
+    """Stage 0 stores the actions the learners took, in [-1, 1] (the humanoid's controls are +-0.4),
+    and the file's metadata records it, with the env options the data was collected under."""
+    from mtbrl.config import CollectConfig, EnvConfig
+    from mtbrl.envs import task_set
+    from mtbrl.pipeline.collect import collect_tasks
+
+    torch.set_num_threads(1)
+    cfg = CollectConfig(interactions=40, sac_steps=40, random_steps=40, horizon=20,
+                        sac=SACConfig(policy_hidden=(8,), q_hidden=(8,), batch_size=8))
+    path = tmp_path / "task_00.parquet"
+    collect_tasks("HumanoidDir-M", [0], [task_set("HumanoidDir-M", "train")[0]], cfg, [0], [path],
+                  env_cfg=EnvConfig(contact_forces="live"))
+    arrays, meta = read_task_batch(path, "HumanoidDir-M", verify_hash=True)
+    assert np.abs(arrays["action"]).max() <= 1.0 and np.abs(arrays["action"]).max() > 0.9
+    assert meta["actions"] == {"normalised": True, "low": -1.0, "high": 1.0, "ctrl_range": [-0.4, 0.4]}
+    assert meta["env"] == {"contact_forces": "live"}

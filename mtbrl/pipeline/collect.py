@@ -16,9 +16,9 @@ import torch
 
 from mtbrl.algos.online import ReplayBuffer, rollout, run_sac
 from mtbrl.algos.sac import SAC
-from mtbrl.config import CollectConfig, ExperimentConfig, stable_hash, to_dict
+from mtbrl.config import CollectConfig, EnvConfig, ExperimentConfig, stable_hash, to_dict
 from mtbrl.data import is_valid_task_batch, read_metadata, write_task_batch
-from mtbrl.envs import get_distribution, make_env, task_set
+from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import ensure_ray, seed_everything, set_torch_threads
 
@@ -29,13 +29,14 @@ def task_file(out_dir: str | Path, task_index: int) -> Path:
 
 def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: CollectConfig,
                   seeds: list[int], out_paths: list[str | Path], split: str = "train",
-                  report=None) -> list[dict]:
+                  report=None, env_cfg: EnvConfig = EnvConfig()) -> list[dict]:
     """Run SAC on each task (as one batched agent when several); keep the first
-    `cfg.interactions` transitions of each task's buffer and write one file per task."""
+    `cfg.interactions` transitions of each task's buffer and write one file per task.
+    Actions are stored as the learners see them, normalised to [-1, 1] (metadata `actions`)."""
     start = time.time()
     seed_everything(seeds[0])
     spec = get_distribution(distribution)
-    envs = [make_env(distribution, task=task, horizon=cfg.horizon) for task in tasks]
+    envs = [make_env(distribution, task=task, horizon=cfg.horizon, **to_dict(env_cfg)) for task in tasks]
     members = len(tasks)
     agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members)
     buffers = [ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim) for _ in tasks]
@@ -60,6 +61,7 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
             "distribution": distribution, "task_index": i, "task": task, "split": split,
             "seed": seeds[m], "collector": {"algorithm": "sac", "batched_with": task_indices,
                                             **to_dict(cfg)},
+            "env": to_dict(env_cfg), "actions": action_metadata(distribution),
             "episode_returns": [log.returns[e] for e in ends],
             "episode_info_means": [log.info_means[e] for e in ends],
             "sac_return_curve": {"env_steps": log.end_steps, "returns": log.returns},
@@ -72,12 +74,12 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
 
 
 @ray.remote(num_cpus=1)
-def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board):
+def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, env_cfg):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401  (registers the environments in this worker)
 
     metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths,
-                          report=Reporter(board, tuple(task_indices)))
+                          report=Reporter(board, tuple(task_indices)), env_cfg=env_cfg)
     return [{k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
                                   "n_transitions")} for meta in metas]
 
@@ -87,9 +89,10 @@ def task_seed(data_seed: int, task_index: int) -> int:
 
 
 def collection_dir(root: str | Path, cfg: ExperimentConfig) -> Path:
-    """Content-addressed: one folder per (distribution, data seed, tasks, collector config)."""
+    """Content-addressed: one folder per (distribution, data seed, tasks, collector and env config)."""
     tasks = train_tasks(cfg)
-    key = {"collect": to_dict(cfg.collect), "data_seed": cfg.data_seed, "tasks": tasks}
+    key = {"collect": to_dict(cfg.collect), "data_seed": cfg.data_seed, "tasks": tasks,
+           "env": to_dict(cfg.env)}
     return Path(root) / "data" / f"{cfg.distribution}-{stable_hash(key)}"
 
 
@@ -122,7 +125,7 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
         groups = [todo[g:g + size] for g in range(0, len(todo), size)]
         refs = [_collect_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
                                        cfg.collect, [task_seed(cfg.data_seed, i) for i in group],
-                                       [str(task_file(out_dir, i)) for i in group], board)
+                                       [str(task_file(out_dir, i)) for i in group], board, cfg.env)
                 for group in groups]
 
         def line(key, results):

@@ -14,7 +14,7 @@ from mtbrl.fileio import write_atomic_text
 
 
 def reference_returns(distribution: str, tasks: list, policy: str = "random", episodes: int = 1,
-                      seed: int = 0) -> list[float]:
+                      seed: int = 0, env_options: dict | None = None) -> list[float]:
     """What every table needs beside the learners, per evaluation task: uniform random actions
     (`random`) or standing still (`zero`: the zero action, what a policy that learnt nothing does)."""
     from mtbrl.algos.online import rollout
@@ -24,7 +24,7 @@ def reference_returns(distribution: str, tasks: list, policy: str = "random", ep
         raise ValueError(f"reference policy must be 'random' or 'zero', got {policy!r}")
     out = []
     for i, task in enumerate(tasks):
-        env = make_env(distribution, task=task)
+        env = make_env(distribution, task=task, **(env_options or {}))
         env.action_space.seed(seed + i)
         act = ((lambda o, e=env: e.action_space.sample()) if policy == "random"
                else (lambda o, e=env: np.zeros(e.action_space.shape, e.action_space.dtype)))
@@ -56,7 +56,7 @@ def final_table(metrics, references: dict[str, list[float]]) -> str:
 def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None) -> str:
     import pandas as pd
 
-    from mtbrl.config import load_preset
+    from mtbrl.config import load_preset, to_dict
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.sweep import load_sweep, run_sweep
     from mtbrl.pipeline.runtime import ensure_ray
@@ -90,8 +90,9 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     metrics = pd.read_parquet(out / "metrics.parquet")
     tasks = evaluation_tasks(cfg)
     table = final_table(metrics, {
-        "random policy": reference_returns(cfg.distribution, tasks, "random"),
-        "zero action (standing still)": reference_returns(cfg.distribution, tasks, "zero")})
+        "random policy": reference_returns(cfg.distribution, tasks, "random", env_options=to_dict(cfg.env)),
+        "zero action (standing still)": reference_returns(cfg.distribution, tasks, "zero",
+                                                          env_options=to_dict(cfg.env))})
     write_atomic_text(out / "final_table.md", table + "\n")
     print(table)
     print(f"quickstart finished in {(time.time() - start) / 60:.1f} min; results in {out}")

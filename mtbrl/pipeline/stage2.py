@@ -17,7 +17,7 @@ from mtbrl.algos.distill import VARIANTS, MBMLDistill, TeacherStack
 from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
 from mtbrl.algos.evaluate import evaluate_task
 from mtbrl.algos.policy import Students
-from mtbrl.config import ExperimentConfig
+from mtbrl.config import ExperimentConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.errors import ConfigError
@@ -92,11 +92,11 @@ def evaluation_tasks(cfg: ExperimentConfig) -> list:
 
 
 @ray.remote(num_cpus=0)
-def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed):
+def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed, env_options):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
 
-    env = make_env(distribution, task=task, horizon=horizon)
+    env = make_env(distribution, task=task, horizon=horizon, **env_options)
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
@@ -105,5 +105,5 @@ def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
     ref = ray.put(copy.deepcopy(policy))
     ev = cfg.evaluation
     return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
-                                            ev.report_from, seed + 1000 * i)
+                                            ev.report_from, seed + 1000 * i, to_dict(cfg.env))
                     for i, task in enumerate(evaluation_tasks(cfg))])

@@ -182,7 +182,7 @@ def stage01_configs(spec: SweepSpec) -> list[ExperimentConfig]:
     seen, out = set(), []
     for cfg in spec.trial_configs():
         key = stable_hash({"d": cfg.distribution, "s": cfg.data_seed, "n": cfg.n_train_tasks,
-                           "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
+                           "e": to_dict(cfg.env), "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
         if key not in seen:
             seen.add(key)
             out.append(cfg)

@@ -18,7 +18,7 @@ import torch
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
 from mtbrl.algos.online import rollout
-from mtbrl.config import ExperimentConfig, TeachersConfig, to_dict
+from mtbrl.config import EnvConfig, ExperimentConfig, TeachersConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
@@ -90,8 +90,8 @@ def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distributio
 
 
 def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: int | None,
-                 seed: int) -> float:
-    env = make_env(distribution, task=task, horizon=horizon)
+                 seed: int, env_cfg: EnvConfig = EnvConfig()) -> float:
+    env = make_env(distribution, task=task, horizon=horizon, **to_dict(env_cfg))
     torch.manual_seed(seed)  # the candidates' noise: the same model gives the same return
     returns = rollout(env, agent.act, episodes, seed=seed)
     return sum(returns) / len(returns)
@@ -99,16 +99,16 @@ def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: in
 
 def train_task_teachers(distribution: str, task_index: int, task, data_path: str | Path,
                         cfg: TeachersConfig, seed: int, root: str | Path, evaluate: bool = False,
-                        horizon: int | None = None, report=None) -> dict:
+                        horizon: int | None = None, report=None, env_cfg: EnvConfig = EnvConfig()) -> dict:
     """Train (or find) every component of one task; returns keys, what was trained, timings."""
     return train_teachers(distribution, [task_index], [task], [data_path], cfg, [seed], root,
-                          evaluate, horizon, report)[0]
+                          evaluate, horizon, report, env_cfg)[0]
 
 
 def train_teachers(distribution: str, task_indices: list[int], tasks: list,
                    data_paths: list[str | Path], cfg: TeachersConfig, seeds: list[int],
                    root: str | Path, evaluate: bool = False, horizon: int | None = None,
-                   report=None) -> list[dict]:
+                   report=None, env_cfg: EnvConfig = EnvConfig()) -> list[dict]:
     """Every component of each task: the missing BCQ teachers of the group trained together as
     one batched model, the ensembles one task after the other."""
     store = ArtifactStore(root)
@@ -130,7 +130,7 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
         agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq, members=len(missing))
         trainer = BatchTrainer(agent, MultiTaskBatch([batches[m] for m in missing]), cfg.bcq.batch_size)
         on_step = _best_by_return(agent, cfg, distribution, [tasks[m] for m in missing], horizon,
-                                  seeds[missing[0]]) if cfg.bcq.select_best_by_online_return else None
+                                  seeds[missing[0]], env_cfg) if cfg.bcq.select_best_by_online_return else None
         group_key = artifact_key(component="bcq_group", members=[keys[m]["bcq"] for m in missing])
         result = run_resumable(trainer, cfg.bcq.steps, store.checkpoint("bcq_group", group_key),
                                cfg.checkpoint_every, generator,
@@ -168,7 +168,8 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
             agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
             agent.load_state_dict(store.load("bcq", k["bcq"])[0])
             summaries[m]["bcq_return"] = evaluate_bcq(agent, distribution, tasks[m],
-                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000)
+                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000,
+                                                      env_cfg)
     return summaries
 
 
@@ -209,7 +210,7 @@ def _done(summary: dict, name: str, result: dict, wall: float) -> None:
     summary["wall_s"][name] = wall
 
 
-def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed):
+def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed, env_cfg):
     """USES THE ENVIRONMENT during batch training (the official code's model selection):
     keeps, per member, the state with the best online return on its own task."""
 
@@ -221,7 +222,7 @@ def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizo
             lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
                        agent.actor.max_action, cfg.bcq)
             lone.load_state_dict(agent.member_state(j))
-            ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed)
+            ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed, env_cfg)
             if ret > best_return.get(j, float("-inf")):
                 best_return[j], best_state[j] = ret, copy.deepcopy(agent.member_state(j))
 
@@ -262,7 +263,7 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
                                     [str(task_file(data_dir, i)) for i in group], teachers,
                                     [task_seed(cfg.data_seed, i) for i in group],
                                     str(Path(root).absolute()), evaluate=evaluate,
-                                    horizon=cfg.evaluation.horizon, board=board)
+                                    horizon=cfg.evaluation.horizon, env_cfg=cfg.env, board=board)
             for group in groups]
 
     def line(key, group):

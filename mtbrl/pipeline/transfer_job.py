@@ -9,7 +9,7 @@ from pathlib import Path
 import ray
 
 from mtbrl.algos.transfer import transfer_run
-from mtbrl.config import ExperimentConfig
+from mtbrl.config import ExperimentConfig, to_dict
 from mtbrl.envs import make_env, task_set
 from mtbrl.pipeline import results
 from mtbrl.pipeline.progress import wait_with_progress
@@ -17,11 +17,11 @@ from mtbrl.pipeline.runtime import ensure_ray, set_torch_threads
 
 
 @ray.remote(num_cpus=1)
-def _transfer_remote(policy, distribution, task, cfg, q_hidden, method, seed, horizon):
+def _transfer_remote(policy, distribution, task, cfg, q_hidden, method, seed, horizon, env_options):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
 
-    env = make_env(distribution, task=task, horizon=horizon)
+    env = make_env(distribution, task=task, horizon=horizon, **env_options)
     return transfer_run(method, env, cfg, q_hidden, seed, students=policy)
 
 
@@ -43,7 +43,8 @@ def run_transfer(cfg: ExperimentConfig, policy, table: str | Path, ident: dict,
     refs = [_transfer_remote.options(num_cpus=cpus).remote(
                 ref if method == "mbml_init" else None, cfg.distribution, task,
                                     cfg.transfer, cfg.distill.q_hidden, method,
-                                    cfg.seed * 7919 + 31 * i, cfg.evaluation.horizon)
+                                    cfg.seed * 7919 + 31 * i, cfg.evaluation.horizon,
+                                    to_dict(cfg.env))
             for i, task, method in jobs]
     all_rows: list[dict] = []
 

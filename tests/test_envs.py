@@ -210,6 +210,23 @@ def test_contact_forces_option_is_checked_and_zero_by_default():
     assert make_env("HalfCheetahVel", contact_forces="live").unwrapped.task == task_set("HalfCheetahVel", "train")[0]
 
 
+@pytest.mark.parametrize("name", ["AntDir", "HumanoidDir-M"])
+def test_contact_forces_change_only_the_contact_terms(name):
+    """zero and live step the same physics: the same states and observations outside the contact block,
+    rewards apart by the contact cost alone."""
+    zero, live = make_env(name, seed=0, contact_forces="zero"), make_env(name, seed=0, contact_forces="live")
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        action = rng.uniform(-1, 1, zero.action_space.shape).astype(np.float32)
+        (oz, rz, tz, _, iz), (ol, rl, tl, _, il) = zero.step(action), live.step(action)
+        np.testing.assert_array_equal(oz[:-78], ol[:-78])
+        np.testing.assert_array_equal(zero.unwrapped.data.qpos, live.unwrapped.data.qpos)
+        close(rl - il["reward_contact"], rz)
+        assert tz == tl and iz["reward_contact"] == 0
+        if tz:
+            break
+
+
 @pytest.mark.parametrize("contact_forces", ["zero", "live"])
 @pytest.mark.parametrize(("name", "weight"), [("HumanoidDir-M", 1.25), ("HumanoidDir", 0.25)])
 def test_humanoid_dir_reward_uses_timestep_not_dt(name, weight, contact_forces):

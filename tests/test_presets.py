@@ -124,3 +124,18 @@ def test_exponent_numbers_without_a_dot_are_numbers(tmp_path):
     assert "3E-3" in path.read_text() and load_yaml(path).distill.lr == 3e-3
     with pytest.raises(ConfigError, match="distill.lr must be a number, got '3e-3x'"):
         cfg.replace({"distill.lr": "3e-3x"})
+
+
+def test_option_literals_match_their_implementations():
+    """The config's choices are the ones make_env and the networks implement (config imports neither)."""
+    import typing
+
+    from mtbrl.config import DistillConfig, EnsembleConfig, EnvConfig
+    from mtbrl.envs import CONTACT_FORCES
+    from mtbrl.nets.mlp import INITS
+
+    assert typing.get_args(typing.get_type_hints(EnvConfig)["contact_forces"]) == CONTACT_FORCES
+    for cls in (DistillConfig, EnsembleConfig):
+        assert typing.get_args(typing.get_type_hints(cls)["init"]) == INITS
+    with pytest.raises(ConfigError, match="env.contact_forces must be one of"):
+        load_preset("tiny", "AntDir").replace({"env.contact_forces": "on"})

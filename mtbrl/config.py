@@ -173,6 +173,12 @@ class EvalConfig:
     horizon: int | None = None
     split: Literal["train", "test", "ood"] = "test"
     max_tasks: int | None = None
+    # The cheaper protocol of the evaluations before the last epoch (every stage2.eval_every
+    # epochs), so that a short run still draws a learning curve; the last epoch always runs the
+    # protocol above, the one the final table reports. None: as the protocol above.
+    intermediate_episodes: int | None = None
+    intermediate_report_from: int | None = None
+    intermediate_max_tasks: int | None = None
 
 
 @dataclass(frozen=True)
@@ -356,8 +362,16 @@ def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     if cfg.collect.interactions > cfg.collect.sac_steps:
         raise ConfigError(f"{where}: collect.interactions ({cfg.collect.interactions}) exceeds "
                           f"collect.sac_steps ({cfg.collect.sac_steps})")
-    if not 1 <= cfg.evaluation.report_from <= cfg.evaluation.episodes:
+    ev = cfg.evaluation
+    if not 1 <= ev.report_from <= ev.episodes:
         raise ConfigError(f"{where}: evaluation.report_from must be in 1..evaluation.episodes")
+    for key in ("intermediate_episodes", "intermediate_max_tasks"):
+        if getattr(ev, key) is not None and getattr(ev, key) < 1:
+            raise ConfigError(f"{where}: evaluation.{key} must be >= 1 or null")
+    episodes = ev.intermediate_episodes or ev.episodes
+    if not 1 <= (ev.intermediate_report_from or min(ev.report_from, episodes)) <= episodes:
+        raise ConfigError(f"{where}: evaluation.intermediate_report_from must be in "
+                          f"1..evaluation.intermediate_episodes ({episodes})")
     return cfg
 
 

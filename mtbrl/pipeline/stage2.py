@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from mtbrl.algos.distill import VARIANTS, MBMLDistill, TeacherStack
 from mtbrl.algos.ensembles import PredictionEnsemble, Relabeller
 from mtbrl.algos.evaluate import evaluate_task
 from mtbrl.algos.policy import Students
-from mtbrl.config import ExperimentConfig
+from mtbrl.config import EvalConfig, ExperimentConfig
 from mtbrl.data import MultiTaskBatch, TaskBatch
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.errors import ConfigError
@@ -86,9 +87,25 @@ def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Pat
     raise ConfigError(f"unknown method {cfg.method!r}")
 
 
-def evaluation_tasks(cfg: ExperimentConfig) -> list:
-    tasks = task_set(cfg.distribution, cfg.evaluation.split)
-    return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
+def evaluation_protocol(cfg: ExperimentConfig, epoch: int, epochs: int) -> EvalConfig | None:
+    """When and how stage 2 evaluates after `epoch` (of `epochs`): the full protocol
+    (cfg.evaluation) after the last epoch, the intermediate one (its `intermediate_*` settings:
+    fewer episodes or test tasks) every stage2.eval_every epochs before it, else None."""
+    ev = cfg.evaluation
+    if epoch == epochs - 1:
+        return ev
+    if (epoch + 1) % cfg.stage2.eval_every:
+        return None
+    episodes = ev.intermediate_episodes or ev.episodes
+    return dataclasses.replace(
+        ev, episodes=episodes, report_from=ev.intermediate_report_from or min(ev.report_from, episodes),
+        max_tasks=ev.intermediate_max_tasks or ev.max_tasks)
+
+
+def evaluation_tasks(cfg: ExperimentConfig, protocol: EvalConfig | None = None) -> list:
+    ev = protocol or cfg.evaluation
+    tasks = task_set(cfg.distribution, ev.split)
+    return tasks[: ev.max_tasks] if ev.max_tasks else tasks
 
 
 @ray.remote(num_cpus=0)
@@ -100,10 +117,12 @@ def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from,
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
-def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
-    """Alg. 5 on every evaluation task, one Ray remote task per task."""
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int,
+                    protocol: EvalConfig | None = None) -> list:
+    """Alg. 5 on every evaluation task, one Ray remote task per task; `protocol` (default
+    cfg.evaluation) says how many episodes on how many tasks."""
     ref = ray.put(copy.deepcopy(policy))
-    ev = cfg.evaluation
+    ev = protocol or cfg.evaluation
     return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
                                             ev.report_from, seed + 1000 * i)
-                    for i, task in enumerate(evaluation_tasks(cfg))])
+                    for i, task in enumerate(evaluation_tasks(cfg, ev))])

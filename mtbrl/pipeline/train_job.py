@@ -24,7 +24,8 @@ from mtbrl.pipeline.artifacts import load_torch, save_torch
 from mtbrl.pipeline.distributed import (average_gradients, broadcast_parameters, gather_objects,
                                         make_gather)
 from mtbrl.pipeline.runtime import set_torch_threads
-from mtbrl.pipeline.stage2 import build_algorithm, evaluate_policy, evaluation_tasks, split_tasks
+from mtbrl.pipeline.stage2 import (build_algorithm, evaluate_policy, evaluation_protocol,
+                                   evaluation_tasks, split_tasks)
 
 STATE_FILE = "state.pt"
 POLICY_FILE = "policy.pt"
@@ -115,11 +116,11 @@ def stage2_loop(config: dict, session) -> None:
                 sums[k] = sums.get(k, 0.0) + v
         metrics = {k: v / max(steps, 1) for k, v in sums.items()}
         _check(metrics, epoch, cfg)
-        evaluate = (epoch + 1) % cfg.stage2.eval_every == 0 or epoch == epochs - 1
+        protocol = evaluation_protocol(cfg, epoch, epochs)
         evaluations = None
-        if evaluate and rank == 0:
-            returns = evaluate_policy(algo.policy(), cfg, seed=cfg.seed * 7919 + epoch)
-            evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg), returns))
+        if protocol is not None and rank == 0:
+            returns = evaluate_policy(algo.policy(), cfg, cfg.seed * 7919 + epoch, protocol)
+            evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg, protocol), returns))
         state = algo.state_dict()
         if parallel:  # every rank owns its tasks' generators: collect them all
             merged = {}

@@ -35,8 +35,10 @@ defaults:
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
-  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 10}
-  evaluation: {episodes: 5, report_from: 3}
+  # A learning curve of 10 points: every 2nd epoch episode 2 of 2 on the 8 test tasks (the
+  # context of episode 1 already inferring the task), the full protocol after the last epoch.
+  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 2}
+  evaluation: {episodes: 5, report_from: 3, intermediate_episodes: 2, intermediate_report_from: 2}
   transfer:
     imitation_transitions: 5000
     imitation_steps: 2000

@@ -11,25 +11,9 @@ import numpy as np
 
 from mtbrl.errors import ConfigError
 from mtbrl.fileio import write_atomic_text
+from mtbrl.pipeline.references import POLICIES, ensure_references, reference_returns
 
-
-def reference_returns(distribution: str, tasks: list, policy: str = "random", episodes: int = 1,
-                      seed: int = 0) -> list[float]:
-    """What every table needs beside the learners, per evaluation task: uniform random actions
-    (`random`) or standing still (`zero`: the zero action, what a policy that learnt nothing does)."""
-    from mtbrl.algos.online import rollout
-    from mtbrl.envs import make_env
-
-    if policy not in ("random", "zero"):
-        raise ValueError(f"reference policy must be 'random' or 'zero', got {policy!r}")
-    out = []
-    for i, task in enumerate(tasks):
-        env = make_env(distribution, task=task)
-        env.action_space.seed(seed + i)
-        act = ((lambda o, e=env: e.action_space.sample()) if policy == "random"
-               else (lambda o, e=env: np.zeros(e.action_space.shape, e.action_space.dtype)))
-        out.append(float(np.mean(rollout(env, act, episodes, seed=seed + i))))
-    return out
+__all__ = ["final_table", "reference_returns", "run_quickstart", "table_references"]
 
 
 def final_table(metrics, references: dict[str, list[float]]) -> str:
@@ -53,14 +37,21 @@ def final_table(metrics, references: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
-def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None) -> str:
-    import pandas as pd
+def table_references(folder: str | Path, metrics) -> dict[str, list[float]]:
+    """Per reference policy (its name in POLICIES), its return on each task of the stage-2
+    runs' last evaluations, from the folder's references (computed and stored there when
+    missing: the same numbers the figures draw)."""
+    rows = metrics[(metrics["kind"] == "stage2") & (metrics["task_index"] >= 0)]
+    last = rows[rows["epoch"] == rows.groupby("trial_id")["epoch"].transform("max")]
+    refs = ensure_references(folder, last).sort_values("task_index")
+    return {POLICIES[p]: refs.loc[refs["policy"] == p, "return"].tolist() for p in POLICIES}
 
+
+def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None) -> str:
     from mtbrl.config import load_preset
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.sweep import load_sweep, run_sweep
     from mtbrl.pipeline.runtime import ensure_ray
-    from mtbrl.pipeline.stage2 import evaluation_tasks
 
     sweep_file = Path(sweep_file)
     if not sweep_file.exists():
@@ -81,17 +72,14 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
           "as a Ray Tune sweep", flush=True)
     out = run_sweep(sweep_file, root, resume=True, address=address)
     print(f"[3/4] figures after {time.time() - start:.0f} s", flush=True)
-    from mtbrl.analysis import make_figures
+    from mtbrl.analysis import load_results, make_figures
 
-    made = make_figures(out, out / "figures")
+    made = make_figures(out, out / "figures")  # stores the reference returns in `out` first
     for name, path in made.items():
         print(f"      {name}: {path}")
     print(f"[4/4] test returns on {cfg.distribution}'s test tasks", flush=True)
-    metrics = pd.read_parquet(out / "metrics.parquet")
-    tasks = evaluation_tasks(cfg)
-    table = final_table(metrics, {
-        "random policy": reference_returns(cfg.distribution, tasks, "random"),
-        "zero action (standing still)": reference_returns(cfg.distribution, tasks, "zero")})
+    metrics = load_results(out)
+    table = final_table(metrics, table_references(out, metrics))
     write_atomic_text(out / "final_table.md", table + "\n")
     print(table)
     print(f"quickstart finished in {(time.time() - start) / 60:.1f} min; results in {out}")

@@ -99,6 +99,107 @@ def test_smoothing_with_and_without_the_current_point():
     assert official["mean"].tolist() == [3.0, 3.5]  # seed 0: 2, 3.5; seed 1: 4, 3.5
 
 
+def curve_dicts(evaluations: int, tasks=(0.5, 2.0, 1.0), seeds=(0, 1), method="full",
+                kind="stage2") -> list[dict]:
+    """`evaluations` evaluations per seed on test tasks `tasks` (HalfCheetahVel goal speeds):
+    return = -1000 * goal + 10 * evaluation + seed; the intermediate ones report episode 2 of
+    2, the last one episodes 3-5 of 5."""
+    rows = []
+    for seed in seeds:
+        for k in range(evaluations):
+            for t, goal in enumerate(tasks):
+                ret = -1000.0 * goal + 10.0 * k + seed
+                r = row(method, seed, 2 * k + 1, t, ret)
+                r["episode_returns"] = ([0.0, 0.0, ret, ret, ret] if k == evaluations - 1
+                                        else [0.0, ret])
+                r["task"] = json.dumps(goal)
+                if kind == "transfer":
+                    r.update(kind="transfer", epoch=None, env_steps=100 * k, episode_returns=None)
+                rows.append(r)
+    return rows
+
+
+def curve_rows(evaluations: int, **kw) -> pd.DataFrame:
+    return to_table(curve_dicts(evaluations, **kw)).to_pandas()
+
+
+def references_for(tasks=(0.5, 2.0, 1.0)) -> pd.DataFrame:
+    return pd.DataFrame([{"distribution": "HalfCheetahVel", "split": "test", "horizon": 1000,
+                          "task_index": t, "task": json.dumps(g), "policy": p, "episodes": 1,
+                          "seed": 0, "return": -1000.0 * g - (150.0 if p == "random" else 0.0)}
+                         for t, g in enumerate(tasks) for p in ("random", "zero")])
+
+
+def test_smoothing_window_adapts_to_the_evaluations_and_spares_the_last(tmp_path):
+    from mtbrl.analysis.figures import SPECS, figure_curves, resolve_window
+
+    spec = SPECS["quickstart"]
+    assert resolve_window(spec, curve_rows(10)) is None  # 10 evaluations: no smoothing
+    assert resolve_window(spec, curve_rows(40, tasks=(1.0,), seeds=(0,))) == 4
+    assert resolve_window(spec, curve_rows(400, tasks=(1.0,), seeds=(0,))) == 30
+    assert resolve_window(spec, curve_rows(10), 3) == 3 and resolve_window(spec, curve_rows(10), 0) is None
+    transfer = curve_rows(400, tasks=(1.0,), seeds=(0,), kind="transfer")
+    assert resolve_window(SPECS["transfer"], transfer, 30) is None  # transfer: never smoothed
+    # window 3 over the task means -1166.7 + 10 k + seed: smoothed before, not at the last point
+    rows = curve_rows(10)
+    curves = figure_curves("main_comparison", rows, window=3, only=["full"])
+    seed_mean = -3500.0 / 3 + 0.5
+    assert curves["mean"].iloc[-1] == pytest.approx(seed_mean + 90.0)  # the last, unsmoothed
+    assert curves["mean"].iloc[-2] == pytest.approx(seed_mean + 70.0)  # mean of k = 6, 7, 8
+    path, _ = plot_figure("main_comparison", rows, tmp_path, window=3, only=["full"])
+    legend = json.loads((tmp_path / "main_comparison.legend.json").read_text())
+    assert legend["window"] == 3 and "trailing mean of 3 evaluations" in legend["caption"]
+    assert legend["last"] == {"HalfCheetahVel/full": pytest.approx(seed_mean + 90.0)}
+    plot_figure("main_comparison", rows, tmp_path, only=["full"])
+    legend = json.loads((tmp_path / "main_comparison.legend.json").read_text())
+    assert legend["window"] is None and "smoothing: none" in legend["caption"]
+    assert legend["ylabel"] == "average test return (episodes 3-5)"  # the last evaluation's
+    assert ("every 2 epochs: episode 2 of 2 on 3 test tasks; after the last epoch: episodes "
+            "3-5 of 5 on 3 test tasks") in legend["caption"]
+    assert "mean ± std across 2 seeds (band)" in legend["caption"]
+
+
+def test_reference_lines_and_the_per_task_panel(tmp_path):
+    from mtbrl.analysis import figure_tasks
+
+    rows = curve_rows(10)
+    path, labels = plot_figure("main_comparison", rows, tmp_path, only=["full"],
+                               references=references_for())
+    assert labels == ["full model"] and path.read_bytes()[:8] == PNG
+    legend = json.loads((tmp_path / "main_comparison.legend.json").read_text())
+    assert legend["references"] == ["random", "zero"]
+    assert legend["task_order"] == {"HalfCheetahVel": [0, 2, 1]}  # goal 0.5, 1.0, 2.0
+    tasks = figure_tasks("main_comparison", rows, only=["full"]).set_index("task_index")
+    assert tasks["mean"].tolist() == pytest.approx([-500 + 90.5, -2000 + 90.5, -1000 + 90.5])
+    assert tasks["std"].tolist() == pytest.approx([math.sqrt(0.5)] * 3) and set(tasks["n"]) == {2}
+    plot_figure("main_comparison", rows, tmp_path, only=["full"])  # a DataFrame: none to draw
+    assert json.loads((tmp_path / "main_comparison.legend.json").read_text())["references"] == []
+
+
+def test_references_are_computed_once_and_stored_in_the_results_folder(tmp_path, monkeypatch):
+    from mtbrl.pipeline import references
+    from mtbrl.pipeline.references import FILE, ensure_references, reference_returns
+
+    rows = curve_rows(2, tasks=(0.5, 1.5), seeds=(0,))  # preset tiny: 30-step episodes
+    refs = ensure_references(tmp_path, rows)
+    assert (tmp_path / FILE).exists() and set(refs["horizon"]) == {30}
+    for policy in ("random", "zero"):
+        got = refs[refs["policy"] == policy].sort_values("task_index")["return"].tolist()
+        assert got == reference_returns("HalfCheetahVel", [0.5], policy, horizon=30) + \
+            reference_returns("HalfCheetahVel", [1.5], policy, horizon=30, first_index=1)
+    assert refs[refs["policy"] == "zero"]["return"].tolist() == pytest.approx([-15.0, -45.0],
+                                                                             rel=0.05)
+    monkeypatch.setattr(references, "reference_returns", lambda *a, **k: pytest.fail("again"))
+    assert ensure_references(tmp_path, rows).equals(refs)  # read back, not computed again
+    (tmp_path / "results").mkdir()
+    write_table(tmp_path / "results" / "metrics.parquet", to_table(curve_dicts(2, tasks=(0.5, 1.5),
+                                                                               seeds=(0,))))
+    (tmp_path / "results" / FILE).write_bytes((tmp_path / FILE).read_bytes())
+    plot_figure("main_comparison", tmp_path / "results", tmp_path / "out", only=["full"])
+    legend = json.loads((tmp_path / "out" / "main_comparison.legend.json").read_text())
+    assert legend["references"] == ["random", "zero"]
+
+
 def test_figure_with_absent_methods_raises_naming_them(tmp_path):
     rows = hand_rows(methods=("full", "contextual_bcq"))
     with pytest.raises(MissingRunsError, match=r"main_comparison: .*method pearl on HalfCheet"
@@ -127,7 +228,7 @@ def test_figure_files_legend_and_axis_labels(tmp_path):
     assert path.read_bytes()[:8] == PNG and path.stat().st_size > 1024
     legend = json.loads((tmp_path / "main_comparison.legend.json").read_text())
     assert legend["values"] == ["full", "contextual_bcq", "pearl"] and legend["seeds"] == 2
-    assert legend["xlabel"] == "epoch (100 gradient steps)"
+    assert legend["xlabel"] == "epochs trained (100 gradient steps each)"
     assert legend["ylabel"] == "average test return (episodes 3-5)"
     # the margin runs carry an override the main comparison does not vary: left out of it
     assert plot_figure("triplet_margin", rows, tmp_path)[1] == ["m = 0", "m = 2", "m = 4", "m = 8"]
@@ -156,6 +257,16 @@ def plot(argv: list[str]) -> None:
     add_plot_parser(parser.add_subparsers())
     args = parser.parse_args(["plot", *argv])
     args.func(args)
+
+
+def test_plot_window_option():
+    parser = argparse.ArgumentParser(prog="mtbrl")
+    add_plot_parser(parser.add_subparsers())
+    assert parser.parse_args(["plot", "r"]).window == "auto"
+    assert parser.parse_args(["plot", "r", "--window", "0"]).window == 0
+    assert parser.parse_args(["plot", "r", "--window", "12"]).window == 12
+    with pytest.raises(SystemExit):
+        parser.parse_args(["plot", "r", "--window", "thirty"])
 
 
 def test_plot_command(tmp_path, capsys):
@@ -239,8 +350,24 @@ def test_notebook_runs_on_a_real_sweep(notebook, tiny_all_results, tmp_path, mon
 
 
 def test_plot_command_on_a_real_sweep(tiny_all_results, tmp_path, capsys):
+    from mtbrl.pipeline.references import FILE, read_references
+
     plot([str(tiny_all_results), "--out", str(tmp_path)])
     lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.strip().splitlines())
     for name in ("main_comparison", "ablations", "quickstart", "triplet_margin"):
         assert lines[name] == str(tmp_path / f"{name}.png")
     assert lines["runtime"] == str(tmp_path / "runtime.md")
+    refs = read_references(tiny_all_results)  # stored beside the results, both policies per task
+    assert (tiny_all_results / FILE).exists()
+    assert sorted(refs.groupby("policy")["task_index"].apply(sorted).tolist()) == [[0, 1], [0, 1]]
+    rows = load_results(tiny_all_results)
+    for name in ("quickstart", "transfer"):
+        legend = json.loads((tmp_path / f"{name}.legend.json").read_text())
+        assert legend["references"] == ["random", "zero"], name
+    legend = json.loads((tmp_path / "quickstart.legend.json").read_text())
+    stage2 = rows[(rows["kind"] == "stage2") & (rows["task_index"] >= 0)]
+    for method in ("full", "contextual_bcq", "neither"):  # the last point is the last evaluation
+        runs = stage2[(stage2["method"] == method) & (stage2["params"].map(
+            lambda p: set(json.loads(p)) == {"distribution", "seed", "data_seed", "method"}))]
+        last = runs[runs["epoch"] == runs["epoch"].max()]["return"].mean()
+        assert legend["last"][f"HalfCheetahVel/{method}"] == pytest.approx(last)

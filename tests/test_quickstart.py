@@ -1,13 +1,18 @@
 """`mtbrl quickstart` on the tiny preset: a line per stage, the final table with a random row, the
-figures, and a second run that resumes (finds every trial finished, trains nothing again)."""
+figures (their last points, reference lines and protocol agreeing with the table), and a second
+run that resumes (finds every trial finished, trains nothing again); the quickstart preset's
+evaluation cadence."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
+from mtbrl.config import load_preset
 from mtbrl.errors import ConfigError
 from mtbrl.pipeline.quickstart import final_table, reference_returns, run_quickstart
 from mtbrl.pipeline.tune_job import TRIAL_STARTS
@@ -46,12 +51,32 @@ def test_reference_policies_are_seeded_and_per_task():
         reference_returns("HalfCheetahVel", [0.5], "expert")
 
 
+def test_quickstart_preset_evaluates_cheaply_and_often_then_fully():
+    from mtbrl.pipeline.stage2 import evaluation_protocol, evaluation_tasks
+
+    cfg = load_preset("quickstart", "HalfCheetahVel")
+    epochs = cfg.stage2.epochs
+    plan = {e: evaluation_protocol(cfg, e, epochs) for e in range(epochs)}
+    evaluated = [e for e, p in plan.items() if p is not None]
+    assert len(evaluated) >= 10 and evaluated[-1] == epochs - 1
+    assert plan[epochs - 1] == cfg.evaluation  # the final table's protocol: episodes 3-5 of 5
+    assert (cfg.evaluation.episodes, cfg.evaluation.report_from) == (5, 3)
+    cheap = [plan[e] for e in evaluated[:-1]]
+    assert all((p.episodes, p.report_from) == (2, 2) for p in cheap)
+    assert all(evaluation_tasks(cfg, p) == evaluation_tasks(cfg) for p in cheap)  # all 8 tasks
+    assert len(evaluation_tasks(cfg)) == 8
+    with pytest.raises(ConfigError, match=r"evaluation.intermediate_report_from must be in 1..evaluation.intermediate_episodes \(2\)"):
+        cfg.replace({"evaluation.intermediate_report_from": 3})
+    with pytest.raises(ConfigError, match="evaluation.intermediate_episodes must be >= 1"):
+        cfg.replace({"evaluation.intermediate_episodes": 0})
+
+
 def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_teachers, tiny_root,
                                                tmp_path, capsys):
     sweep = tmp_path / "qs.yaml"
     sweep.write_text(yaml.safe_dump({
         "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
-        "set": {"stage2.epochs": 2},
+        "set": {"stage2.epochs": 2, "evaluation.intermediate_episodes": 2},
         "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
     table = run_quickstart(tiny_root, sweep)
     out = capsys.readouterr().out
@@ -65,6 +90,26 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     assert (results / "final_table.md").read_text() == table + "\n"
     png = results / "figures" / "quickstart.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from mtbrl.analysis import load_results
+    from mtbrl.pipeline.references import read_references
+
+    rows = load_results(results)
+    evaluated = rows[rows["task_index"] >= 0]
+    episodes = evaluated.groupby("epoch")["episode_returns"].apply(lambda e: {len(x) for x in e})
+    assert episodes.to_dict() == {0: {2}, 1: {3}}  # intermediate 2 episodes, the last the full 3
+    # the figure's last points are the table's numbers, its reference lines the table's rows
+    legend = json.loads((results / "figures" / "quickstart.legend.json").read_text())
+    cells = {line.split("|")[1].strip(): line.split("|")[3].strip().split(" ")[0]
+             for line in table.splitlines()[2:]}
+    for method in ("full", "contextual_bcq", "neither"):
+        assert f"{legend['last'][f'HalfCheetahVel/{method}']:.1f}" == cells[method]
+    refs = read_references(results)
+    assert legend["references"] == ["random", "zero"] and set(refs["task_index"]) == {0, 1}
+    assert f"{refs[refs['policy'] == 'random']['return'].mean():.1f}" == cells["random policy"]
+    assert f"{refs[refs['policy'] == 'zero']['return'].mean():.1f}" == \
+        cells["zero action (standing still)"]
+    assert ("evaluated every 1 epoch: episode 2 of 2 on 2 test tasks; after the last epoch: "
+            "episodes 2-3 of 3 on 2 test tasks") in legend["caption"]
     runs = tiny_root / "runs" / "sweeps" / "qs_tiny"
     starts = {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")}
     assert len(starts) == 3

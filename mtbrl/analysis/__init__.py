@@ -10,7 +10,8 @@ _EXPORTS = {
     "load": ("load_results", "load_trials"),
     "aggregate": ("learning_curves", "per_seed", "runtime_table", "smooth", "t_quantile",
                   "to_markdown", "transfer_curves", "write_runtime"),
-    "figures": ("FIGURES", "MissingRunsError", "ablations", "figure_curves", "main_comparison",
+    "figures": ("FIGURES", "MissingRunsError", "ablations", "figure_curves", "figure_tasks",
+                "main_comparison",
                 "make_figures",
                 "plot_figure", "reward_ensemble", "runtime", "transfer", "triplet_margin"),
 }

@@ -60,24 +60,29 @@ def evaluated(rows: pd.DataFrame, x: str = "epoch") -> pd.DataFrame:
 
 
 def per_seed(rows: pd.DataFrame, by=BY, x: str = "epoch", window: int | None = None,
-             include_current: bool = True) -> pd.DataFrame:
+             include_current: bool = True, keep_last: bool = False) -> pd.DataFrame:
     """Per (by..., seed, x): the mean of `return` over the evaluated test tasks (`tasks` of
-    them), smoothed along x over each run's evaluations when `window` is given."""
+    them), smoothed along x over each run's evaluations when `window` is given; with
+    `keep_last` each run's last evaluation stays as it was (the number a final table reports)."""
     keys = [*by, *RUN]
     curves = (evaluated(rows, x).groupby([*keys, x], dropna=False)["return"]
               .agg(["mean", "size"]).reset_index()
               .rename(columns={"mean": "return", "size": "tasks"}).sort_values([*keys, x]))
     if window is not None:
+        raw = curves["return"]
         curves["return"] = curves.groupby(keys, dropna=False)["return"].transform(
             lambda s: smooth(s, window, include_current))
+        if keep_last:
+            last = curves[x] == curves.groupby(keys, dropna=False)[x].transform("max")
+            curves["return"] = curves["return"].where(~last, raw)
     return curves.dropna(subset=["return"]).reset_index(drop=True)
 
 
 def learning_curves(rows: pd.DataFrame, by=BY, x: str = "epoch", window: int | None = None,
-              include_current: bool = True) -> pd.DataFrame:
+                    include_current: bool = True, keep_last: bool = False) -> pd.DataFrame:
     """Per (by..., x): across seeds the mean, std (n-1), 95% t-interval half-width and n of the
     per-seed task-mean return; one seed gives std 0 and ci95 0."""
-    runs = per_seed(rows, by, x, window, include_current)
+    runs = per_seed(rows, by, x, window, include_current, keep_last)
     stats = (runs.groupby([*by, x], dropna=False)["return"].agg(["mean", "std", "size"])
              .reset_index().rename(columns={"size": "n"}))
     stats["std"] = stats["std"].where(stats["n"] > 1, 0.0)

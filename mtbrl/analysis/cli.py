@@ -1,4 +1,5 @@
-"""`mtbrl plot RESULTS_DIR`: the paper's figures and Table 10 from a sweep's results folder."""
+"""`mtbrl plot RESULTS_DIR`: the paper's figures and Table 10 from a sweep's results folder; the
+reference returns (random policy, standing still) it draws are stored there on first use."""
 
 from __future__ import annotations
 
@@ -14,12 +15,26 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("results_dir", help="a sweep's results folder (results/<experiment>)")
     p.add_argument("--figure", metavar="NAME", help=f"only this figure, one of: {NAMES}")
     p.add_argument("--out", help="output folder (default RESULTS_DIR/figures)")
-    p.add_argument("--window", type=int, default=30,
-                   help="smoothing: trailing window over evaluations (default 30; 0: none)")
+    p.add_argument("--window", type=_window, default="auto", metavar="N|auto",
+                   help="smoothing of the stage-2 curves: a trailing mean over N evaluations "
+                        "(0: none; default auto: a tenth of each run's evaluations, at most 30, "
+                        "none below 20 evaluations); transfer curves are never smoothed")
     p.add_argument("--exclude-current", action="store_true",
                    help="smooth as the official plots: the mean of the previous N evaluations")
     p.set_defaults(func=cmd_plot)
     return p
+
+
+def _window(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or a number >= 0, got '{text}'")
+    return value
 
 
 def cmd_plot(args) -> None:

@@ -1,5 +1,7 @@
-"""The paper's figures from results tables: PNG files drawn with Agg, one panel per distribution,
-the mean over seeds with a band of +- one std, and `<name>.legend.json` naming what was drawn.
+"""The paper's figures from results tables: PNG files drawn with Agg (`draw.py`), per
+distribution the learning curve (mean over seeds, a band of +- one std where there are several
+seeds) and the last evaluation per test task, the random policy and the zero action as labelled
+reference lines, and `<name>.legend.json` naming what was drawn.
 
 A figure uses only the runs made for it: a run whose `params` carry overrides the figure does
 not vary (e.g. a margin run in the main comparison) is left out; missing curves raise
@@ -13,11 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
-from mtbrl.analysis.aggregate import learning_curves, runtime_table, write_runtime
+from mtbrl.analysis.aggregate import RUN, learning_curves, runtime_table, write_runtime
+from mtbrl.analysis.captions import axis_labels, caption, last_rows
+from mtbrl.analysis.draw import Drawing, draw_figure, task_order
 from mtbrl.analysis.load import load_results, load_trials
 from mtbrl.errors import ConfigError, DataError
 from mtbrl.fileio import atomic_path, write_atomic_text
@@ -60,6 +61,11 @@ class Spec:
     @property
     def x(self) -> str:
         return "env_steps" if self.kind == "transfer" else "epoch"
+
+    @property
+    def smoothed(self) -> bool:
+        """Transfer curves are drawn unsmoothed, as the official transfer plots were."""
+        return self.kind != "transfer"
 
     def label(self, value) -> str:
         return f"m = {value:g}" if self.series == "margin" else NAMES.get(value, str(value))
@@ -161,88 +167,123 @@ def _distributions(rows: pd.DataFrame) -> list[str]:
     return [d for d in (*ORDER, *sorted(present - set(ORDER))) if d in present]
 
 
-def _labels(spec: Spec, rows: pd.DataFrame) -> tuple[str, str]:
-    """Axis labels with units, read from the rows (gradient steps per epoch, reported episodes)."""
-    if spec.kind == "transfer":
-        return "environment steps", "average test return (deterministic policy)"
-    steps = (rows["gradient_steps"] / (rows["epoch"] + 1)).median()
-    xlabel = "epoch" if np.isnan(steps) else f"epoch ({steps:g} gradient steps)"
-    row = rows.iloc[0]
-    episodes = list(row["episode_returns"] if row["episode_returns"] is not None else [])
-    first = next((k for k in range(1, len(episodes) + 1)
-                  if np.isclose(np.mean(episodes[k - 1:]), row["return"])), None)
-    if first is None:
-        return xlabel, "average test return"
-    span = f"episode {first}" if first == len(episodes) else f"episodes {first}-{len(episodes)}"
-    return xlabel, f"average test return ({span})"
-
-
 def _spec(name: str) -> Spec:
     if name not in SPECS:
         raise ConfigError(f"figure must be one of {', '.join(SPECS)}, got '{name}'")
     return SPECS[name]
 
 
-def figure_curves(name: str, results, window: int | None = 30, include_current: bool = True,
-                  where: dict | None = None, only=None) -> pd.DataFrame:
+def resolve_window(spec: Spec, rows: pd.DataFrame, window: int | str | None = "auto") -> int | None:
+    """The smoothing window of figure `spec` over `rows`: None (no smoothing) for transfer
+    figures and for window None or 0; "auto" adapts it to the evaluations per run: a tenth
+    of them, at most 30 (the official plots' window), none below 2."""
+    if not spec.smoothed or not window:
+        return None
+    if window == "auto":
+        evaluations = int(rows.groupby("trial_id")[spec.x].nunique().max())
+        window = min(30, evaluations // 10)
+        return window if window >= 2 else None
+    if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+        raise ConfigError(f"smoothing window must be a positive integer, 0, None or 'auto', "
+                          f"got {window!r}")
+    return window
+
+
+def figure_curves(name: str, results, window: int | str | None = "auto",
+                  include_current: bool = True, where: dict | None = None,
+                  only=None) -> pd.DataFrame:
     """The curves figure `name` draws: per (distribution, curve, epoch or env step) the mean,
-    std, ci95 and n over seeds of the runs made for it."""
+    std, ci95 and n over seeds of the runs made for it; each run's last evaluation unsmoothed."""
     spec = _spec(name)
     rows = select(spec, _frame(results), where, only)
-    return learning_curves(rows, ("distribution", spec.series), spec.x, window, include_current)
+    return learning_curves(rows, ("distribution", spec.series), spec.x,
+                           resolve_window(spec, rows, window), include_current, keep_last=True)
 
 
-def plot_figure(name: str, results, out_dir: str | Path, window: int | None = 30,
-                include_current: bool = True, where: dict | None = None,
-                only=None) -> tuple[Path, list[str]]:
+def figure_tasks(name: str, results, where: dict | None = None, only=None) -> pd.DataFrame:
+    """The per-test-task panel of figure `name`: per (distribution, curve, test task) the mean,
+    std and n over seeds of the return at each run's last evaluation."""
+    spec = _spec(name)
+    return _task_stats(spec, select(spec, _frame(results), where, only))
+
+
+def _task_stats(spec: Spec, rows: pd.DataFrame) -> pd.DataFrame:
+    keys = ["distribution", spec.series, "task_index", "task"]
+    per_run = (last_rows(rows, spec.x).groupby([*keys, *RUN], dropna=False)["return"].mean()
+               .reset_index())
+    stats = per_run.groupby(keys, dropna=False)["return"].agg(["mean", "std", "size"]).reset_index()
+    stats["std"] = stats["std"].where(stats["size"] > 1, 0.0)
+    return stats.rename(columns={"size": "n"})
+
+
+def _folder(results) -> Path | None:
+    """The results folder that `results` names (None for a DataFrame)."""
+    if isinstance(results, pd.DataFrame):
+        return None
+    return Path(results) if Path(results).is_dir() else Path(results).parent
+
+
+def _references(rows: pd.DataFrame, folder: Path | None, references) -> pd.DataFrame:
+    """Reference returns for the evaluated tasks of `rows`: `references` as given, else those
+    of the results folder (computed and stored there when missing), else none."""
+    from mtbrl.pipeline.references import SCHEMA, ensure_references
+
+    if references is not None:
+        return references
+    return SCHEMA.empty_table().to_pandas() if folder is None else ensure_references(folder, rows)
+
+
+def plot_figure(name: str, results, out_dir: str | Path, window: int | str | None = "auto",
+                include_current: bool = True, where: dict | None = None, only=None,
+                references: pd.DataFrame | None = None) -> tuple[Path, list[str]]:
     """Draw figure `name` into out_dir/<name>.png; `where` filters columns (column -> value or
-    values), `only` draws a subset of its curves. Returns the path and the legend labels."""
-    spec, x = _spec(name), _spec(name).x
-    rows = select(spec, _frame(results), where, only)
-    curves = learning_curves(rows, ("distribution", spec.series), x, window, include_current)
-    xlabel, ylabel = _labels(spec, rows)
+    values), `only` draws a subset of its curves; `references` (pipeline.references' table)
+    defaults to the results folder's. Returns the path and the legend labels."""
+    return _plot(name, _frame(results), _folder(results), out_dir, window, include_current,
+                 where, only, references)
+
+
+def _plot(name: str, rows: pd.DataFrame, folder: Path | None, out_dir: str | Path, window,
+          include_current: bool, where: dict | None, only, references) -> tuple[Path, list[str]]:
+    from mtbrl.envs import get_distribution
+    from mtbrl.pipeline.references import POLICIES
+
+    spec = _spec(name)
+    rows = select(spec, rows, where, only)
+    window = resolve_window(spec, rows, window)
+    curves = learning_curves(rows, ("distribution", spec.series), spec.x, window,
+                             include_current, keep_last=True)
     dists, values = _distributions(rows), tuple(only) if only else spec.values
-    cols = min(3, len(dists))
-    rows_n = -(-len(dists) // cols)
-    fig = Figure(figsize=(4.2 * cols + 0.8, 3.2 * rows_n + 0.4), layout="constrained")
-    FigureCanvasAgg(fig)
-    grid = fig.subplots(rows_n, cols, squeeze=False)
-    for ax in grid.flat[len(dists):]:
-        ax.set_visible(False)
-    axes = grid.flat[:len(dists)]
-    for ax, dist in zip(axes, dists):
-        for i, value in enumerate(values):
-            c = curves[(curves["distribution"] == dist) & (curves[spec.series] == value)]
-            c = c.sort_values(x)
-            if c.empty:
-                raise DataError(f"figure {name}: no point of {spec.describe(value)} on {dist} left "
-                                "after smoothing without the current point (one evaluation only)")
-            ax.plot(c[x], c["mean"], color=f"C{i}", label=spec.label(value),
-                    marker="o" if len(c) < 15 else None, markersize=3)
-            ax.fill_between(c[x], c["mean"] - c["std"], c["mean"] + c["std"], color=f"C{i}",
-                            alpha=0.2, linewidth=0)
-        ax.set_title(dist)
-        ax.set_xlabel(xlabel)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.grid(alpha=0.3)
-    for ax in grid[:, 0]:
-        ax.set_ylabel(ylabel)
-    axes[0].legend(fontsize=8)
+    for dist in dists:
+        for value in values:
+            if curves[(curves["distribution"] == dist) & (curves[spec.series] == value)].empty:
+                raise DataError(f"figure {name}: no point of {spec.describe(value)} on {dist} "
+                                "left after smoothing without the current point (one evaluation "
+                                "only)")
+    xlabel, ylabel = axis_labels(spec.kind, rows)
     seeds = int(curves["n"].max())
-    smoothing = f"trailing {window}{'' if include_current else ' previous'}" if window else "none"
-    fig.suptitle(f"{spec.title}\nmean ± std over {seeds} seed{'s' * (seeds > 1)}, "
-                 f"smoothing: {smoothing}", fontsize=9)
-    labels = axes[0].get_legend_handles_labels()[1]
+    refs = _references(rows, folder, references)
+    drawing = Drawing(spec.series, spec.x, values, {v: spec.label(v) for v in values}, dists,
+                      curves, _task_stats(spec, rows), refs, POLICIES, xlabel, ylabel,
+                      {d: get_distribution(d).task_meaning for d in dists}, spec.title,
+                      caption(spec.kind, rows, seeds, window, include_current),
+                      x_shift=1 if spec.x == "epoch" else 0)
+    fig, labels = draw_figure(drawing)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{name}.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
+    last = curves.sort_values(spec.x).groupby(["distribution", spec.series]).tail(1)
     write_atomic_text(out_dir / f"{name}.legend.json", json.dumps(
-        {"figure": name, "labels": labels, "values": list(values), "distributions": dists,
-         "xlabel": xlabel, "ylabel": ylabel, "seeds": seeds, "window": window,
-         "include_current": include_current}, indent=1))
-    return path, labels
+        {"figure": name, "labels": labels[:len(values)], "values": list(values),
+         "distributions": dists, "xlabel": xlabel, "ylabel": ylabel, "seeds": seeds,
+         "window": window, "include_current": include_current,
+         "references": sorted(set(refs["policy"])), "caption": drawing.caption,
+         "task_order": {d: task_order(drawing.tasks, d)[0] for d in dists},
+         "last": {f"{r.distribution}/{r[spec.series]}": float(r["mean"])
+                  for _, r in last.iterrows()}}, indent=1, default=str))
+    return path, labels[:len(values)]
 
 
 def main_comparison(results, out_dir, **kw) -> tuple[Path, list[str]]:
@@ -281,7 +322,7 @@ def runtime(results, out_dir) -> tuple[Path, list[str]]:
     return write_runtime(table, out_dir)[0], list(dict.fromkeys(table["method"]))
 
 
-def make_figures(results, out_dir: str | Path, names=None, window: int = 30,
+def make_figures(results, out_dir: str | Path, names=None, window: int | str | None = "auto",
                  include_current: bool = True) -> Made:
     """Every figure in `names` (default all) that the results allow; the answer maps each one
     made to its path, and `answer.skipped` says why the others were not."""
@@ -289,16 +330,16 @@ def make_figures(results, out_dir: str | Path, names=None, window: int = 30,
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ConfigError(f"unknown figure '{unknown[0]}'; expected one of {', '.join(FIGURES)}")
-    rows = _frame(results)
+    rows, folder = _frame(results), _folder(results)
     made = Made()
     for name in names:
         try:
             if name != "runtime":
-                made[name] = plot_figure(name, rows, out_dir, window, include_current)[0]
-            elif isinstance(results, pd.DataFrame):
+                made[name] = _plot(name, rows, folder, out_dir, window, include_current, None,
+                                   None, None)[0]
+            elif folder is None:
                 made.skipped[name] = "runtime needs trials.parquet: give a results folder"
             else:
-                folder = Path(results) if Path(results).is_dir() else Path(results).parent
                 made[name] = runtime(folder, out_dir)[0]
         except DataError as exc:
             made.skipped[name] = str(exc)

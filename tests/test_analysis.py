@@ -39,8 +39,9 @@ def row(method="full", seed=0, epoch=0, task=0, ret=1.0, margin=2.0,
         params["distill.margin"] = margin
     return {"experiment": "hand", "trial_id": f"{distribution}-{method}-seed{seed}-m{margin}",
             "kind": "stage2", "method": method, "ablation": "none", "distribution": distribution,
-            "preset": "tiny", "seed": seed, "data_seed": 0, "margin": margin, "reward_members": 4,
-            "policy_target_rate": 0.1, "params": json.dumps(params), "epoch": epoch,
+            "preset": "tiny", "seed": seed, "data_seed": 0, "distill.margin": margin,
+            "teachers.reward_ensemble.members": 4, "transfer.sac.policy_target_rate": 0.1,
+            "params": json.dumps(params), "epoch": epoch,
             "gradient_steps": 100 * (epoch + 1), "split": "test", "task_index": task,
             "return": ret, "episode_returns": None if ret is None else [0.0, 0.0, ret, ret, ret]}
 

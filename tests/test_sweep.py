@@ -1,8 +1,10 @@
-"""Sweeps through the real Ray Tune: validation before Ray starts, tables, resume after SIGKILL,
-and a separately started `ray start --head` cluster on 127.0.0.1."""
+"""Sweeps through the real Ray Tune: validation before Ray starts, one resolved config per
+trial and its count, tables, failed trials, resume after SIGKILL, transfer trials sharing the
+work their settings share, and a separately started `ray start --head` cluster on 127.0.0.1."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -11,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import yaml
@@ -63,7 +66,7 @@ def test_every_shipped_sweep_file_validates():
             "transfer", "quickstart", "tiny", "tiny_all"} <= names
     for path in (REPO / "tune_configs").glob("*.yaml"):
         spec = load_sweep(path)
-        assert spec.trial_configs()
+        assert spec.trials()
     assert len(load_sweep(REPO / "tune_configs" / "tiny.yaml").seeds) == 1
     assert load_sweep(REPO / "tune_configs" / "ablations.yaml").seeds == [0, 1, 2]
 
@@ -71,7 +74,7 @@ def test_every_shipped_sweep_file_validates():
 def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):
     from ray.tune.search.sample import Categorical, Float, LogUniform, Uniform
 
-    from mtbrl.pipeline.sweep import tune_domain
+    from mtbrl.pipeline.tune_job import tune_domain
 
     sweep = write_yaml(tmp_path / "sampled.yaml", {**TINY, "num_samples": 4, "grid": {
         "method": {"choice": ["full", "neither"]}, "distill.margin": {"uniform": [0.5, 4.0]},
@@ -84,9 +87,7 @@ def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):
     assert isinstance(margin, Float) and isinstance(margin.get_sampler(), Uniform)
     assert (margin.lower, margin.upper) == (0.5, 4.0)
     assert isinstance(lr.get_sampler(), LogUniform) and (lr.lower, lr.upper) == (1.0e-4, 1.0e-3)
-    assert tune_domain({"grid_search": [1, 2]}) == {"grid_search": [1, 2]}
-    assert tune_domain(0.2) == 0.2
-    assert all(c.distill.beta == 0.2 for c in spec.trial_configs())  # fixed values are overrides
+    assert all(t.cfg.distill.beta == 0.2 for t in spec.trials())  # fixed values are overrides
     message = r"sampled\.yaml: grid\.distill\.margin\.uniform needs a list \[low, high\]"
     with pytest.raises(ConfigError, match=message):
         load_sweep(write_yaml(tmp_path / "sampled.yaml", {**TINY, "grid": {
@@ -99,20 +100,34 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_results_callback_unpickled_from_an_older_version_still_works(tmp_path):
-    """Tune restores the pickled callback on resume; one pickled by an older mtbrl (no `show`,
-    no `total`, a stale trials cache) gets the defaults and rereads trials.parquet."""
+def test_trials_are_resolved_once_and_counted_with_num_samples(tmp_path):
+    """num_samples repeats every grid point (Tune draws the sampled entries afresh for each);
+    the count is points x samples, each a distinct trial, not the ends of the ranges."""
+    sweep = write_yaml(tmp_path / "sampled.yaml", {**TINY, "num_samples": 3, "seeds": [0, 1], "grid": {
+        "method": {"grid_search": ["full", "neither"]}, "distill.margin": {"uniform": [0.5, 4.0]}}})
+    spec = load_sweep(sweep)
+    trials = spec.trials()
+    assert len(trials) == 2 * 2 * 3 and len({t.name for t in trials}) == 12
+    assert all(t.sampled == ("distill.margin",) for t in trials)
+    drawn = trials[0].draw({"distill.margin": 1.25})
+    assert drawn.cfg.distill.margin == 1.25 and drawn.params["distill.margin"] == 1.25
+    assert drawn.name == trials[0].drawn({"distill.margin": 1.25})[0] != trials[0].name
+    assert spec.settings() == ("distill.margin", "method")
+
+
+def test_results_callback_pickled_by_tune_rereads_the_trials_table(tmp_path):
+    """Tune pickles the callback with the experiment and restores it on resume: its trials
+    cache is not pickled, so the restored one reads trials.parquet afresh."""
     import pickle
 
+    from mtbrl.pipeline.trials import Plan
     from mtbrl.pipeline.tune_job import ResultsCallback
 
-    callback = ResultsCallback(tmp_path, "old", show=False, total=4)
+    callback = ResultsCallback(tmp_path, Plan("old", str(tmp_path), str(tmp_path / "m"), {}),
+                               show=False)
     callback.trials = {"stale": {}}
-    for name in ("show", "total"):
-        del callback.__dict__[name]
     restored = pickle.loads(pickle.dumps(callback))
-    assert (restored.show, restored.total, restored.trials) == (True, None, None)
-    assert restored.out == tmp_path and restored.experiment == "old"
+    assert restored.trials is None and restored.out == tmp_path
     assert restored._load() == {}
 
 
@@ -139,9 +154,10 @@ def test_tiny_sweep_on_a_separately_started_cluster(tiny_data, tiny_teachers, ti
     assert set(trials.method) == {"full", "neither"} and set(trials.epochs_done) == {2}
     # 4 trials x 2 epochs x 2 test tasks, no duplicates
     assert len(metrics) == 16 == len(metrics.drop_duplicates(["trial_id", "epoch", "task_index"]))
-    assert {"experiment", "trial_id", "method", "margin", "epoch", "return", "episode_returns",
-            "mean_return", "stage0_s", "stage1_s", "artifact_hashes"} <= set(metrics.columns)
-    assert sorted(metrics.margin.unique()) == [0.0, 2.0]
+    assert {"experiment", "trial_id", "method", "distill.margin", "epoch", "return",
+            "episode_returns", "mean_return", "stage0_s", "stage1_s",
+            "artifact_hashes"} <= set(metrics.columns)
+    assert sorted(metrics["distill.margin"].unique()) == [0.0, 2.0]
     assert (trials.stage0_s > 0).all() and (trials.stage1_s > 0).all()
 
 
@@ -208,3 +224,121 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
     assert missing.returncode == 2
     assert missing.stderr.strip() == (f"mtbrl: error: {tmp_path}/trials.parquet: no trials table; "
                                       f"is {tmp_path} the results folder of a sweep?")
+
+
+@pytest.mark.timeout(1500)
+def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_logs(
+        ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
+    """Two grids (a parameter column that one of them does not set); one trial fails when it
+    builds its method. The sweep finishes the other, then exits 2 naming the failed trial and
+    its error line. Rows are Parquet parts; Tune's own logs carry only scalars, and Tune's
+    config has one entry per swept dotted key."""
+    sweep = write_yaml(tmp_path / "failing.yaml", {
+        **{k: v for k, v in TINY.items() if k != "grid"}, "experiment": "failing",
+        "grids": [{"method": "full"},
+                  {"method": "single_task_bcq", "stage2.single_task_index": 5}]})
+    address = ray_session.get_runtime_context().gcs_address
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
+                         capture_output=True, text=True, env=ENV, timeout=600)
+    assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-3000:]
+    failed = load_sweep(sweep).trials()[1].name
+    assert f"sweep failing: 1 of 2 trials failed" in out.stderr
+    assert (f"{failed}: ConfigError: stage2.single_task_index must be in 0..1, got 5"
+            in out.stderr), out.stderr[-3000:]
+    results = tiny_root / "results" / "failing"
+    metrics = pd.read_parquet(results / "metrics.parquet")
+    assert set(metrics.trial_id) == {load_sweep(sweep).trials()[0].name} and len(metrics) == 4
+    assert set(metrics["stage2.single_task_index"]) == {0}  # the preset's: its grid sets none
+    trials = pq.read_table(results / "trials.parquet").to_pandas()
+    assert dict(zip(trials.trial_id, trials.status))[failed] == "ERROR"
+    assert "best_return" not in trials.columns and trials["smoothed_return"].notna().sum() == 1
+    logs = list((tmp_path / "tune" / "failing").glob("*/result.json"))
+    assert logs
+    for log in logs:
+        for line in log.read_text().splitlines():
+            result = json.loads(line)
+            assert "rows_json" not in result and len(line) < 4000
+            assert {"distill.margin", "method", "stage2.single_task_index"} & set(result["config"])
+
+
+@pytest.mark.timeout(1500)
+def test_transfer_trials_share_the_policy_and_the_curves_their_settings_share(
+        ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
+    """Two smoothing rates: one trained full model per (distribution, seed), SAC from scratch
+    (which no rate changes) run once, the rate-dependent methods once per rate; each trial's
+    final return per transfer method, none averaged over methods."""
+    sweep = write_yaml(tmp_path / "rates.yaml", {
+        **{k: v for k, v in TINY.items() if k != "grid"}, "experiment": "rates", "kind": "transfer",
+        "grid": {"method": "full", "transfer.sac.policy_target_rate": {"grid_search": [0.1, 0.5]}}})
+    address = ray_session.get_runtime_context().gcs_address
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
+                         capture_output=True, text=True, env=ENV, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    policies = [p for p in (tiny_root / "runs").rglob("policy.pt")
+                if "rates" in str(p) or "policies" in str(p)]
+    assert len(policies) == 1, policies
+    curves = list((tiny_root / "artifacts" / "transfer_curve").glob("*/model.pt"))
+    assert len(curves) == 5  # 1 task: sac_scratch once, mbml_init and sac_variant per rate
+    metrics = pd.read_parquet(tiny_root / "results" / "rates" / "metrics.parquet")
+    scratch = metrics[metrics.method == "sac_scratch"].sort_values(["trial_id", "env_steps"])
+    a, b = (g["return"].tolist() for _, g in scratch.groupby("trial_id"))
+    assert a == b
+    trials = pq.read_table(tiny_root / "results" / "rates" / "trials.parquet").to_pandas()
+    assert trials["final_return"].isna().all()
+    for _, t in trials.iterrows():
+        final = json.loads(t.final_returns)
+        assert set(final) == {"mbml_init", "sac_scratch", "sac_variant"}
+        mine = metrics[metrics.trial_id == t.trial_id]
+        for method, value in final.items():
+            rows = mine[mine.method == method]
+            assert value == pytest.approx(rows[rows.env_steps == rows.env_steps.max()]["return"].mean())
+
+
+def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_path):
+    """A trial's bundle plus children_per_trial 1-CPU bundles; evaluation and transfer tasks
+    take 1 CPU each, so they run in those bundles, never at 0 CPUs beside the reservation."""
+    from mtbrl.pipeline.stage2 import _evaluate_remote
+    from mtbrl.pipeline.transfer_job import _transfer_remote
+    from mtbrl.pipeline.trials import Plan
+    from mtbrl.pipeline.tune_job import reservation
+
+    sweep = write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": 3})
+    spec = load_sweep(sweep)
+    assert spec.children_per_trial == 3
+    plan = Plan("kids", str(tmp_path), str(tmp_path / "m"), {}, children=spec.children_per_trial)
+    pgf = reservation(plan)
+    assert pgf.bundles == [{"CPU": 1.0}] * 4 and pgf.required_resources == {"CPU": 4.0}
+    train = reservation(Plan("kids", str(tmp_path), str(tmp_path / "m"), {}, in_process=False,
+                             children=2))
+    assert train.head_bundle_is_empty and train.bundles == [{"CPU": 1.0}] * 2
+    assert _evaluate_remote._default_options["num_cpus"] == 1
+    assert _transfer_remote._default_options["num_cpus"] == 1
+    with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial' must be at least 1"):
+        load_sweep(write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": 0}))
+
+
+@pytest.mark.timeout(1500)
+def test_a_trial_with_a_torch_trainer_reports_to_tune_through_rays_bridge(
+        ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
+    """in_process: false runs the trial's stage 2 as a TorchTrainer; its epochs reach Tune
+    through ray.tune.integration.ray_train (which adds the Train checkpoint's path), not
+    through a thread polling the results file."""
+    sweep = write_yaml(tmp_path / "bridge.yaml", {
+        **{k: v for k, v in TINY.items() if k != "grid"}, "experiment": "bridge",
+        "in_process": False, "workers_per_trial": 1, "grid": {"method": "full"}})
+    address = ray_session.get_runtime_context().gcs_address
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
+                         capture_output=True, text=True, env=ENV, timeout=1200)
+    assert out.returncode == 0, out.stderr[-3000:]
+    logs = list((tmp_path / "tune" / "bridge").glob("*/result.json"))
+    assert len(logs) == 1
+    reports = [json.loads(line) for line in logs[0].read_text().splitlines()]
+    assert [r["epoch"] for r in reports] == [0, 1]
+    assert all(r["mean_return"] is not None and "checkpoint_path" in r for r in reports)
+    metrics = pd.read_parquet(tiny_root / "results" / "bridge" / "metrics.parquet")
+    assert sorted(metrics.epoch) == [0, 0, 1, 1]
+    trials = pq.read_table(tiny_root / "results" / "bridge" / "trials.parquet").to_pylist()
+    assert trials[0]["status"] == "TERMINATED" and trials[0]["epochs_done"] == 2

@@ -66,15 +66,21 @@ def imitate(agent: SAC, obs: torch.Tensor, actions: torch.Tensor, steps: int, ba
     return curve
 
 
-def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: TransferConfig,
-               q_hidden: tuple[int, ...], students: Students | None = None,
-               z: torch.Tensor | None = None) -> SAC:
-    """The SAC of one transfer method, critics of the size of Q_D in every method (C.5)."""
+def method_sac_config(method: str, cfg: TransferConfig, q_hidden: tuple[int, ...]):
+    """The SAC settings `method` runs with (what its learning curve depends on)."""
     if method not in METHODS:
         raise ValueError(f"transfer method must be one of {METHODS}, got {method!r}")
     sac_cfg = dataclasses.replace(cfg.sac, q_hidden=q_hidden)
     if method == "sac_scratch":  # the reference SAC: distinct critics on one mini-batch
         sac_cfg = dataclasses.replace(sac_cfg, separate_critic_batches=False, policy_target_rate=None)
+    return sac_cfg
+
+
+def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: TransferConfig,
+               q_hidden: tuple[int, ...], students: Students | None = None,
+               z: torch.Tensor | None = None) -> SAC:
+    """The SAC of one transfer method, critics of the size of Q_D in every method (C.5)."""
+    sac_cfg = method_sac_config(method, cfg, q_hidden)
     if method == "mbml_init":
         agent = SAC(obs_dim, act_dim, max_action, sac_cfg, critic_extra=z)
         agent.load_critics(students.q)

@@ -19,13 +19,15 @@ from matplotlib.ticker import MaxNLocator
 
 from mtbrl.analysis.aggregate import learning_curves, runtime_table, write_runtime
 from mtbrl.analysis.load import load_results, load_trials
+from mtbrl.data.results import SETTINGS
 from mtbrl.errors import ConfigError, DataError
 from mtbrl.fileio import atomic_path, write_atomic_text
 
 BASE_PARAMS = {"distribution", "seed", "data_seed", "method"}
-CHECKED = ("preset", "margin", "reward_threshold", "next_state_threshold", "reward_members",
-           "triplet_anchor", "kl_reduction", "policy_target_rate")
-PREFER = {"policy_target_rate": 0.1}  # C.5: the rate the paper's transfer figures use
+MARGIN, MEMBERS, RATE = ("distill.margin", "teachers.reward_ensemble.members",
+                         "transfer.sac.policy_target_rate")
+CHECKED = ("preset", *SETTINGS)  # the setting columns, named by their dotted keys
+PREFER = {RATE: 0.1}  # C.5: the rate the paper's transfer figures use
 ORDER = ("AntDir", "AntGoal", "HumanoidDir-M", "HumanoidDir", "UmazeGoal-M", "HalfCheetahVel",
          "WalkerParam")
 NAMES = {"full": "full model", "contextual_bcq": "Contextual BCQ", "pearl": "PEARL",
@@ -33,7 +35,7 @@ NAMES = {"full": "full model", "contextual_bcq": "Contextual BCQ", "pearl": "PEA
          "neither": "neither", "mbml_init": "SAC initialised by the multi-task policy",
          "sac_scratch": "SAC from scratch", "sac_variant": "SAC variant (J.2)",
          True: "with reward ensemble", False: "one reward network"}
-TRANSFER_VARIES = ("teachers.reward_ensemble.members", "transfer.sac.policy_target_rate")
+TRANSFER_VARIES = (MEMBERS, RATE)
 
 
 class MissingRunsError(DataError):
@@ -62,13 +64,13 @@ class Spec:
         return "env_steps" if self.kind == "transfer" else "epoch"
 
     def label(self, value) -> str:
-        return f"m = {value:g}" if self.series == "margin" else NAMES.get(value, str(value))
+        return f"m = {value:g}" if self.series == MARGIN else NAMES.get(value, str(value))
 
     def describe(self, value) -> str:
         """The value as the results table names it (for error messages)."""
         if self.series == "reward_ensemble":
-            return f"{self.label(value)} (reward_members {'>' if value else '=='} 1)"
-        return f"margin {value:g}" if self.series == "margin" else f"{self.series} {value}"
+            return f"{self.label(value)} ({MEMBERS} {'>' if value else '=='} 1)"
+        return f"margin {value:g}" if self.series == MARGIN else f"{self.series} {value}"
 
 
 SPECS = {s.name: s for s in (
@@ -80,8 +82,8 @@ SPECS = {s.name: s for s in (
     Spec("quickstart", "Full model vs Contextual BCQ vs no relabelling and no triplet loss",
          "stage2", "method", ("full", "contextual_bcq", "neither"),
          ("full", "contextual_bcq", "neither")),
-    Spec("triplet_margin", "Triplet margin", "stage2", "margin", (0.0, 2.0, 4.0, 8.0), ("full",),
-         ("distill.margin",)),
+    Spec("triplet_margin", "Triplet margin", "stage2", MARGIN, (0.0, 2.0, 4.0, 8.0), ("full",),
+         (MARGIN,)),
     Spec("reward_ensemble", "SAC initialised from a model trained with or without the reward "
          "ensemble", "transfer", "reward_ensemble", (True, False), ("mbml_init",), TRANSFER_VARIES,
          {"ablation": ("none", "single_reward_network")}),
@@ -119,7 +121,7 @@ def select(spec: Spec, rows: pd.DataFrame, where: dict | None = None, only=None)
     """The evaluated rows of the runs made for `spec`, one configuration per curve; raises
     MissingRunsError naming every curve (and distribution) without runs."""
     values = tuple(only) if only else spec.values
-    rows = rows.assign(reward_ensemble=rows["reward_members"] > 1)
+    rows = rows.assign(reward_ensemble=rows[MEMBERS] > 1)
     rows = rows[(rows["kind"] == spec.kind) & rows["method"].isin(spec.methods)
                 & (rows["task_index"] >= 0) & rows["return"].notna()]
     rows = rows[rows["params"].map(lambda p: _plain(p, spec.varies)).astype(bool)]
@@ -148,7 +150,7 @@ def _one_config(spec: Spec, rows: pd.DataFrame) -> pd.DataFrame:
         for column in CHECKED:
             seen = sorted(group[column].dropna().unique().tolist())
             if len(seen) > 1 and column != spec.series and not (
-                    column == "reward_members" and spec.series == "reward_ensemble"):
+                    column == MEMBERS and spec.series == "reward_ensemble"):
                 raise DataError(f"figure {spec.name}: runs of {spec.describe(value)} on {dist} "
                                 f"differ in {column} {seen}; choose one with "
                                 f"where={{'{column}': ...}}")

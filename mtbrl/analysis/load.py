@@ -1,4 +1,5 @@
-"""Results tables as pandas DataFrames: one or many results folders or Parquet files, validated."""
+"""Results tables as pandas DataFrames: one or many results folders or results tables (a
+folder of Parquet parts, or one Parquet file), validated."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pandas as pd
 
 from mtbrl.errors import DataError
 from mtbrl.fileio import read_parquet
-from mtbrl.pipeline.results import ROW_KEY, read_results
+from mtbrl.data.results import ROW_KEY, read_results
 
 TRIAL_COLUMNS = ("experiment", "trial_id", "status", "kind", "method", "distribution", "seed",
                  "wall_s", "stage0_s", "stage1_s")
@@ -17,15 +18,15 @@ TRIAL_COLUMNS = ("experiment", "trial_id", "status", "kind", "method", "distribu
 def _files(paths: tuple, name: str) -> list[Path]:
     if not paths:
         raise DataError(f"no results given: name a results folder or a {name} file")
-    # a folder, or (when missing) anything not named *.parquet, stands for the folder's table
-    return [Path(p) / name if Path(p).is_dir() or Path(p).suffix != ".parquet" else Path(p)
-            for p in paths]
+    # a name ending .parquet is a table (a file, or a folder of parts); anything else is a
+    # results folder and stands for its table `name`
+    return [Path(p) if Path(p).suffix == ".parquet" else Path(p) / name for p in paths]
 
 
 def load_results(*paths: str | Path) -> pd.DataFrame:
     """Every row of the given results folders (their metrics.parquet) or results files, in one
     DataFrame; a row loaded twice (the same file given twice) is kept once."""
-    frames = [read_results(f).to_pandas() for f in _files(paths, "metrics.parquet")]
+    frames = [read_results(str(f)).to_pandas() for f in _files(paths, "metrics.parquet")]
     rows = pd.concat(frames, ignore_index=True)
     return rows.drop_duplicates(subset=["experiment", *ROW_KEY], keep="last", ignore_index=True)
 

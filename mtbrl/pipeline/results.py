@@ -1,8 +1,7 @@
-"""The one results schema (docs/results.md): rows of (trial, epoch or env step, task), in Parquet.
+"""The rows one run contributes to a results table (schema and storage: mtbrl.data.results).
 
-Writers upsert: a row whose key (trial, kind, method, epoch, env_steps, task) is written again
-replaces the old one, so repeating an epoch after a resume never duplicates it; every write goes
-to a temporary file renamed into place.
+`identity` gives the columns every row of one run repeats (who made it, with which settings,
+from which artifacts); `epoch_rows` the rows of one stage-2 epoch.
 """
 
 from __future__ import annotations
@@ -10,41 +9,19 @@ from __future__ import annotations
 import json
 import subprocess
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mtbrl import __version__
-from mtbrl.fileio import atomic_path, read_parquet
-from mtbrl.errors import DataError
+from mtbrl.data.results import (COLUMNS, FLUSH_UNITS, METRIC_COLUMNS, ROW_KEY, SCHEMA,  # noqa: F401
+                                ResultsWriter, compact, new_parts, prepare, read_results,
+                                results_schema, setting_keys, setting_values, to_table)
+from mtbrl.fileio import atomic_path
 
-F64, I64, STR = pa.float64(), pa.int64(), pa.string()
-SCHEMA = pa.schema([
-    # identity
-    ("experiment", STR), ("trial_id", STR), ("kind", STR), ("method", STR), ("ablation", STR),
-    ("distribution", STR), ("preset", STR), ("seed", I64), ("data_seed", I64),
-    # swept parameters (the full set of overrides is in `params`, JSON)
-    ("margin", F64), ("reward_threshold", F64), ("next_state_threshold", F64),
-    ("reward_members", I64), ("triplet_anchor", STR), ("kl_reduction", STR),
-    ("policy_target_rate", F64), ("params", STR),
-    # progress
-    ("epoch", I64), ("gradient_steps", I64), ("env_steps", I64), ("wall_s", F64),
-    # training metrics (null where a method has no such loss)
-    ("loss", F64), ("q_loss", F64), ("g_loss", F64), ("xi_loss", F64), ("kl", F64),
-    ("triplet_loss", F64), ("accepted_frac", F64), ("critic_loss", F64), ("actor_loss", F64),
-    ("vae_loss", F64), ("policy_loss", F64),
-    # evaluation on one task (task_index -1: an epoch without evaluation)
-    ("split", STR), ("task_index", I64), ("task", STR), ("return", F64),
-    ("first_episode_return", F64), ("episode_returns", pa.list_(F64)), ("mean_return", F64),
-    # provenance
-    ("package_version", STR), ("git_commit", STR), ("config_hash", STR),
-    ("stage0_s", F64), ("stage1_s", F64), ("artifact_hashes", STR),
-])
-COLUMNS = SCHEMA.names
-METRIC_COLUMNS = ("loss", "q_loss", "g_loss", "xi_loss", "kl", "triplet_loss", "accepted_frac",
-                  "critic_loss", "actor_loss", "vae_loss", "policy_loss")
-ROW_KEY = ("trial_id", "kind", "method", "epoch", "env_steps", "task_index")
+STAGE2_SECTIONS = ("distribution", "method", "seed", "data_seed", "n_train_tasks", "collect",
+                   "teachers", "distill", "contextual_bcq", "pearl", "stage2", "evaluation")
 
 
 def git_commit() -> str:
@@ -56,26 +33,26 @@ def git_commit() -> str:
         return ""
 
 
-def identity(cfg, experiment: str, trial_id: str, params: dict | None = None,
-             stage_times: tuple[float, float] = (0.0, 0.0), artifacts: dict | None = None) -> dict:
-    """The identity, swept-parameter and provenance columns of every row of one run."""
-    ablation = cfg.method if cfg.method in ("no_relabelling", "no_triplet", "neither") else "none"
+def ablation(cfg) -> str:
+    name = cfg.method if cfg.method in ("no_relabelling", "no_triplet", "neither") else "none"
     if cfg.teachers.reward_ensemble.members == 1 and cfg.method in ("full", "no_triplet"):
-        ablation = "single_reward_network" if ablation == "none" else f"{ablation}+single_reward_network"
+        name = "single_reward_network" if name == "none" else f"{name}+single_reward_network"
+    return name
+
+
+def identity(cfg, experiment: str, trial_id: str, params: dict | None = None,
+             stage_times: tuple[float, float] = (0.0, 0.0), artifacts: dict | None = None,
+             settings: Iterable[str] = ()) -> dict:
+    """The identity, setting and provenance columns of every row of one run; `settings`: the
+    dotted keys its sweep varies (columns beside data.results.SETTINGS)."""
     return {
-        "experiment": experiment, "trial_id": trial_id, "method": cfg.method, "ablation": ablation,
-        "distribution": cfg.distribution, "preset": cfg.preset, "seed": cfg.seed,
-        "data_seed": cfg.data_seed, "margin": cfg.distill.margin,
-        "reward_threshold": cfg.distill.reward_threshold,
-        "next_state_threshold": cfg.distill.next_state_threshold,
-        "reward_members": cfg.teachers.reward_ensemble.members,
-        "triplet_anchor": cfg.distill.triplet_anchor, "kl_reduction": cfg.distill.kl_reduction,
-        "policy_target_rate": cfg.transfer.sac.policy_target_rate,
+        "experiment": experiment, "trial_id": trial_id, "method": cfg.method,
+        "ablation": ablation(cfg), "distribution": cfg.distribution, "preset": cfg.preset,
+        "seed": cfg.seed, "data_seed": cfg.data_seed,
+        **setting_values(cfg, setting_keys(settings)),
         "params": json.dumps(params or {}, sort_keys=True, default=str),
         "package_version": __version__, "git_commit": git_commit(),
-        "config_hash": cfg.section_hash("distribution", "method", "seed", "data_seed", "collect",
-                                        "teachers", "distill", "contextual_bcq", "pearl", "stage2",
-                                        "evaluation", "transfer"),
+        "config_hash": cfg.section_hash(*STAGE2_SECTIONS, "transfer"),
         "stage0_s": stage_times[0], "stage1_s": stage_times[1],
         "artifact_hashes": json.dumps(artifacts or {}, sort_keys=True),
     }
@@ -95,33 +72,7 @@ def epoch_rows(ident: dict, kind: str, progress: dict, metrics: dict,
             for i, task, e in evaluations]
 
 
-def to_table(rows: list[dict]) -> pa.Table:
-    return pa.Table.from_pylist([{c: r.get(c) for c in COLUMNS} for r in rows], schema=SCHEMA)
-
-
-def read_results(path: str | Path) -> pa.Table:
-    """Read and validate a results file (one clear error for a missing or truncated one)."""
-    path = Path(path)
-    table = read_parquet(path, "results")
-    missing = [c for c in COLUMNS if c not in table.column_names]
-    if missing:
-        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl results table")
-    return table.select(COLUMNS).cast(SCHEMA)
-
-
 def write_table(path: str | Path, table: pa.Table) -> None:
+    """One table as one Parquet file, atomically (hand-made tables, tests)."""
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-
-
-def upsert(path: str | Path, rows: list[dict]) -> pa.Table:
-    """Add `rows` to the table at `path`, replacing rows with the same ROW_KEY; atomic."""
-    new = to_table(rows)
-    path = Path(path)
-    if path.exists():
-        old = read_results(path)
-        keys = {tuple(r[k] for k in ROW_KEY) for r in new.select(list(ROW_KEY)).to_pylist()}
-        keep = [tuple(r[k] for k in ROW_KEY) not in keys for r in old.select(list(ROW_KEY)).to_pylist()]
-        new = pa.concat_tables([old.filter(pa.array(keep, pa.bool_())), new])
-    write_table(path, new)
-    return new

@@ -91,7 +91,7 @@ def evaluation_tasks(cfg: ExperimentConfig) -> list:
     return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
 
 
-@ray.remote(num_cpus=0)
+@ray.remote(num_cpus=1)
 def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
@@ -100,10 +100,27 @@ def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from,
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
-def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
-    """Alg. 5 on every evaluation task, one Ray remote task per task."""
-    ref = ray.put(copy.deepcopy(policy))
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
+                    placement_group=None) -> list:
+    """Alg. 5 on every evaluation task, one Ray remote task of `cpus` CPUs per task (in
+    `placement_group` when given: a Tune trial's reservation), or with cpus=None one after
+    another in this process (where no CPU is reserved for child tasks)."""
     ev = cfg.evaluation
-    return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
-                                            ev.report_from, seed + 1000 * i)
-                    for i, task in enumerate(evaluation_tasks(cfg))])
+    tasks = evaluation_tasks(cfg)
+    if cpus is None:
+        import mtbrl.envs  # noqa: F401
+
+        return [evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
+                                                              horizon=ev.horizon),
+                              ev.episodes, ev.report_from, seed + 1000 * i)
+                for i, task in enumerate(tasks)]
+    options = {"num_cpus": cpus}
+    if placement_group is not None:
+        from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(placement_group)
+    ref = ray.put(copy.deepcopy(policy))
+    return ray.get([_evaluate_remote.options(**options).remote(
+                        ref, cfg.distribution, task, ev.horizon, ev.episodes, ev.report_from,
+                        seed + 1000 * i)
+                    for i, task in enumerate(tasks)])

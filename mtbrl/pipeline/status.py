@@ -25,10 +25,14 @@ def print_status(directory: str | Path, top: int = 5) -> None:
     ranked = sorted((t for t in trials if t.get("final_return") is not None),
                     key=lambda t: t["final_return"], reverse=True)[:top]
     if ranked:
-        print(f"{'trial':<48} {'status':<11} {'epochs':>6} {'final':>9} {'best':>9}")
+        print(f"{'trial':<48} {'status':<11} {'epochs':>6} {'final':>9} {'smoothed':>9}")
         for t in ranked:
             print(f"{t['trial_id']:<48} {t['status']:<11} {t['epochs_done'] or 0:>6} "
-                  f"{t['final_return']:>9.1f} {t['best_return']:>9.1f}")
+                  f"{t['final_return']:>9.1f} {_num(t.get('smoothed_return')):>9}")
     for t in trials:
         if t["status"] == "ERROR":
             print(f"error in {t['trial_id']}: {t.get('error')} ({json.loads(t['params'])})")
+
+
+def _num(value) -> str:
+    return "-" if value is None else f"{value:.1f}"

@@ -1,5 +1,6 @@
-"""Sweep files (tune_configs/*.yaml): parsing and validation before anything runs, and the
-driver that ensures stages 0-1 once, then runs every trial through a Ray Tune `Tuner`."""
+"""Sweep files (tune_configs/*.yaml): parsing and validation before anything runs, every trial
+resolved once (`SweepSpec.trials`), and the driver that ensures stages 0-1 once, runs every trial
+through a Ray Tune `Tuner` (pipeline/tune_job.py) and fails naming the trials that failed."""
 
 from __future__ import annotations
 
@@ -14,7 +15,10 @@ import yaml
 
 from mtbrl.config import PRESETS, ExperimentConfig, load_preset, stable_hash, to_dict
 from mtbrl.fileio import write_atomic_text
-from mtbrl.errors import ConfigError, MtbrlError
+from mtbrl.errors import ConfigError, MtbrlError, TrainingError
+from mtbrl.pipeline.trials import Plan, Trial, trial_name
+
+FORMAT = 2  # sweep.json of a sweep this version can resume
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
 KINDS = ("stage2", "transfer")
@@ -36,6 +40,7 @@ class SweepSpec:
     num_samples: int = 1
     max_concurrent_trials: int | None = None
     workers_per_trial: int = 1
+    children_per_trial: int = 1
     in_process: bool | None = None
     description: str = ""
 
@@ -44,9 +49,13 @@ class SweepSpec:
         return self.workers_per_trial == 1 if self.in_process is None else self.in_process
 
     def base_config(self, distribution: str, seed: int = 0, data_seed: int = 0) -> ExperimentConfig:
-        cfg = load_preset(self.preset, distribution, seed=seed, data_seed=data_seed)
-        fixed = {**self.set, "stage2.num_workers": self.workers_per_trial}
-        return cfg.replace(fixed, where=f"{self.path}: set")
+        key = (distribution, seed, data_seed)
+        cache = self.__dict__.setdefault("_bases", {})
+        if key not in cache:  # the preset is read once per (distribution, seeds)
+            cfg = load_preset(self.preset, distribution, seed=seed, data_seed=data_seed)
+            fixed = {**self.set, "stage2.num_workers": self.workers_per_trial}
+            cache[key] = cfg.replace(fixed, where=f"{self.path}: set")
+        return cache[key]
 
     def points(self) -> list[dict[str, Any]]:
         """The trial points: every grid's grid_search values expanded (a union over grids).
@@ -63,14 +72,35 @@ class SweepSpec:
         """choice / uniform / loguniform entries (only with a single grid): drawn by Tune."""
         return {k: v for k, v in self.grids[0].items() if _is_sampled(v)} if len(self.grids) == 1 else {}
 
-    def trial_configs(self) -> list[ExperimentConfig]:
-        """Every trial's config, with sampled entries at each of their candidate values."""
-        sampled = [dict(zip(self.sampled(), c)) for c in itertools.product(
-            *(_bounds(v) for v in self.sampled().values()))]
-        return [self.base_config(d, s, ds).replace({**p["overrides"], **extra},
-                                                    where=f"{self.path}: grid")
-                for d in self.distributions for s in self.seeds for ds in self.data_seeds
-                for p in self.points() for extra in sampled]
+    def settings(self) -> tuple[str, ...]:
+        """The dotted keys the sweep varies or sets in a grid: columns of its results."""
+        keys = {k for g in self.grids for k in g if k != "kind"}
+        return tuple(sorted(keys))
+
+    def trials(self) -> list[Trial]:
+        """Every trial, its config resolved once: distributions x seeds x data seeds x grid
+        points x num_samples. Sampled entries are left to Tune (`Trial.sampled`)."""
+        out = []
+        sampled = tuple(self.sampled())
+        samples = [None] if self.num_samples == 1 else list(range(self.num_samples))
+        for d in self.distributions:
+            for s in self.seeds:
+                for ds in self.data_seeds:
+                    base = self.base_config(d, s, ds)
+                    for p in self.points():
+                        cfg = base.replace(p["overrides"], where=f"{self.path}: grid")
+                        params = {"distribution": d, "seed": s, "data_seed": ds, **p["overrides"]}
+                        for k in samples:
+                            name = trial_name(cfg.distribution, cfg.method, cfg.seed, params, k)
+                            out.append(Trial(name, p["kind"], params, cfg, k, sampled))
+        return out
+
+    def check_sampled(self) -> None:
+        """Type-check every candidate value of the sampled entries (the ends of a range)."""
+        for key, value in self.sampled().items():
+            for candidate in _bounds(value):
+                for d in self.distributions:
+                    self.base_config(d).replace({key: candidate}, where=f"{self.path}: grid")
 
 
 def _is_sampled(value: Any) -> bool:
@@ -87,7 +117,7 @@ def _bounds(value: Any) -> list:
 
 TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions", "preset", "seeds",
             "data_seeds", "grid", "grids", "set", "num_samples", "max_concurrent_trials",
-            "workers_per_trial", "in_process"}
+            "workers_per_trial", "children_per_trial", "in_process"}
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -118,12 +148,16 @@ def load_sweep(path: str | Path) -> SweepSpec:
                      num_samples=_typed(raw, "num_samples", int, 1, where),
                      max_concurrent_trials=_typed(raw, "max_concurrent_trials", int, None, where),
                      workers_per_trial=_typed(raw, "workers_per_trial", int, 1, where),
+                     children_per_trial=_typed(raw, "children_per_trial", int, 1, where),
                      in_process=_typed(raw, "in_process", bool, None, where),
                      description=_typed(raw, "description", str, "", where))
     if spec.preset not in PRESETS:
         raise ConfigError(f"{where}: preset must be one of {list(PRESETS)}, got '{spec.preset}'")
     if spec.kind not in KINDS:
         raise ConfigError(f"{where}: kind must be one of {list(KINDS)}, got '{spec.kind}'")
+    for key in ("num_samples", "workers_per_trial", "children_per_trial"):
+        if getattr(spec, key) < 1:
+            raise ConfigError(f"{where}: '{key}' must be at least 1, got {getattr(spec, key)}")
     for i, grid in enumerate(spec.grids):
         name = "grid" if "grid" in raw else f"grids[{i}]"
         kind = grid.get("kind", spec.kind)
@@ -134,7 +168,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
                 _check_domain(value, f"{where}: {name}.{key}")
         if len(spec.grids) > 1 and any(_is_sampled(v) for v in grid.values()):
             raise ConfigError(f"{where}: {name}: choice/uniform/loguniform need a single grid")
-    spec.trial_configs()  # every grid value type-checked against the config, for every distribution
+    spec.trials()  # every grid value type-checked against the config, for every distribution
+    spec.check_sampled()
     return spec
 
 
@@ -177,30 +212,18 @@ def _int_list(raw: dict, key: str, default: list[int], where: str) -> list[int]:
     return value
 
 
-def stage01_configs(spec: SweepSpec) -> list[ExperimentConfig]:
-    """One config per distinct (distribution, data seed, collection, teachers) of the sweep."""
-    seen, out = set(), []
-    for cfg in spec.trial_configs():
-        key = stable_hash({"d": cfg.distribution, "s": cfg.data_seed, "n": cfg.n_train_tasks,
-                           "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
-        if key not in seen:
-            seen.add(key)
-            out.append(cfg)
+def stage01_key(cfg: ExperimentConfig) -> str:
+    """What stages 0-1 read: distribution, data seed, training tasks, collection, teachers."""
+    return stable_hash({"d": cfg.distribution, "s": cfg.data_seed, "n": cfg.n_train_tasks,
+                        "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
+
+
+def stage01_configs(trials: list[Trial]) -> dict[str, ExperimentConfig]:
+    """One config per distinct stage 0-1 key of the trials."""
+    out: dict[str, ExperimentConfig] = {}
+    for t in trials:
+        out.setdefault(stage01_key(t.cfg), t.cfg)
     return out
-
-
-def tune_domain(value: Any):
-    """A sweep file's grid entry as Tune's search space."""
-    from ray import tune
-
-    if not isinstance(value, dict):
-        return value
-    (name, values), = value.items()
-    if name == "grid_search":
-        return tune.grid_search(values)
-    if name == "choice":
-        return tune.choice(values)
-    return (tune.uniform if name == "uniform" else tune.loguniform)(*values)
 
 
 def results_dir(root: Path, experiment: str) -> Path:
@@ -209,8 +232,10 @@ def results_dir(root: Path, experiment: str) -> Path:
 
 def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,
               storage: str | None = None, show: bool = True) -> Path:
-    """Run (or resume) the sweep of `path`; returns the results folder."""
-    from mtbrl.pipeline.runtime import ensure_ray
+    """Run (or resume) the sweep of `path`; returns the results folder. Raises TrainingError
+    naming every failed trial and its error line after the others have finished."""
+    from mtbrl.pipeline import results
+    from mtbrl.pipeline.runtime import check_workspace, ensure_ray
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.tune_job import launch
 
@@ -220,14 +245,34 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     storage = storage or str(root / "runs" / "tune")
     if "://" not in storage and not os.path.isabs(storage):
         raise ConfigError(f"--storage must be an absolute path or a URI, got '{storage}'")
+    info_path = out / "sweep.json"
+    if resume and info_path.exists() and json.loads(info_path.read_text()).get("format") != FORMAT:
+        raise MtbrlError(f"{info_path}: this sweep was started by an older mtbrl, whose Tune "
+                         "state this version cannot resume; move the folder aside and run it afresh")
     out.mkdir(parents=True, exist_ok=True)
-    write_atomic_text(out / "sweep.json", json.dumps(
+    write_atomic_text(info_path, json.dumps(
         {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
-         "experiment": spec.experiment}, indent=1))
+         "experiment": spec.experiment, "format": FORMAT}, indent=1))
+    trials = spec.trials()
     ensure_ray(address)
-    for cfg in stage01_configs(spec):
-        ensure_stages(cfg, root, show=show)
-    launch(spec, root, storage, out, resume=resume, show=show)
+    check_workspace(str(root))
+    made = {key: ensure_stages(cfg, root, show=show) for key, cfg in stage01_configs(trials).items()}
+    times = {}
+    for t in trials:
+        stages = made[stage01_key(t.cfg)]
+        times[t.name] = (stages.stage0_s, stages.stage1_s, json.dumps(
+            {"data": stages.data_dir.name, "teachers": [s["keys"] for s in stages.teachers]},
+            sort_keys=True))
+    plan = Plan(spec.experiment, str(root), str(out / "metrics.parquet"), {t.name: t for t in trials},
+                spec.settings(), spec.runs_in_process, spec.workers_per_trial,
+                spec.children_per_trial, times)
+    results.prepare(plan.table)
+    grid = launch(spec, plan, storage, out, resume=resume, show=show)
+    failed = [(name, line) for name, line in grid if line is not None]
+    if failed:
+        raise TrainingError(f"sweep {spec.experiment}: {len(failed)} of {len(grid)} trials failed "
+                            "(rerun with --resume to retry them):\n" + "\n".join(
+                                f"  {name}: {line}" for name, line in failed))
     return out
 
 

@@ -82,7 +82,8 @@ class TrainSession:
 
 def stage2_loop(config: dict, session) -> None:
     """Train `cfg.method` for cfg.stage2.epochs epochs; evaluate every eval_every epochs."""
-    cfg = from_dict(ExperimentConfig, config["cfg"], "stage2 config")
+    cfg = config["cfg"]  # the run's config, resolved once (a dict from an older mtbrl)
+    cfg = cfg if isinstance(cfg, ExperimentConfig) else from_dict(ExperimentConfig, cfg, "stage2 config")
     rank, world = session.rank, session.world_size
     set_torch_threads(cfg.stage2.cpus_per_worker)
     keys = config["keys"]
@@ -94,16 +95,21 @@ def stage2_loop(config: dict, session) -> None:
                            grad_sync=average_gradients if parallel else None)
     if parallel:
         broadcast_parameters(algo.model)
-    start_epoch, wall_before = 0, 0.0
+    start_epoch, wall_before, written = 0, 0.0, None
     with session.checkpoint_dir() as d:
         if d is not None:
             state = load_torch(Path(d) / STATE_FILE)
             algo.load_state_dict(state["algo"])
             start_epoch, wall_before = state["epoch"] + 1, state["wall_s"]
+            # rows not yet in the table travel in the checkpoint (older ones: all were written)
+            written = state.get("results", {"written": state["epoch"]})
     run_dir = Path(config["run_dir"])
+    writer = None
     if rank == 0:
         write_atomic_text(run_dir / "config.yaml", dump_yaml(cfg))
-    table = run_dir / "metrics.parquet"
+        writer = results.ResultsWriter(config["table"], config["identity"]["trial_id"],
+                                       results.results_schema(config["settings"]),
+                                       config.get("flush_units", results.FLUSH_UNITS)).start(written)
     ident = config["identity"]
     start = time.time()
     epochs = cfg.stage2.epochs if getattr(algo, "trains", True) else 1
@@ -118,7 +124,8 @@ def stage2_loop(config: dict, session) -> None:
         evaluate = (epoch + 1) % cfg.stage2.eval_every == 0 or epoch == epochs - 1
         evaluations = None
         if evaluate and rank == 0:
-            returns = evaluate_policy(algo.policy(), cfg, seed=cfg.seed * 7919 + epoch)
+            returns = evaluate_policy(algo.policy(), cfg, seed=cfg.seed * 7919 + epoch,
+                                      **config.get("children", {}))
             evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg), returns))
         state = algo.state_dict()
         if parallel:  # every rank owns its tasks' generators: collect them all
@@ -134,14 +141,16 @@ def stage2_loop(config: dict, session) -> None:
         if rank == 0:
             rows = results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
                                       cfg.evaluation.split)
-            results.upsert(table, rows)
+            writer.add(epoch, rows, final=epoch == epochs - 1)
             with tempfile.TemporaryDirectory() as tmp:
                 save_torch(Path(tmp) / STATE_FILE, {"algo": state, "epoch": epoch, "wall_s": wall,
-                                                    "config": to_dict(cfg)})
+                                                    "config": to_dict(cfg),
+                                                    "results": writer.state_dict()})
                 session.report(report, Path(tmp), rows=rows)
         else:
             session.report(report, None)
     if rank == 0:
+        writer.flush()
         save_torch(run_dir / POLICY_FILE, algo.policy())
 
 
@@ -209,36 +218,59 @@ def first_step_gradients(cfg: ExperimentConfig, root: str | Path, stages, worker
 
 def run_stage2(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, stages,
                experiment: str = "manual", trial_id: str | None = None, in_process: bool = False,
-               params: dict | None = None, show: bool = True) -> list[dict]:
-    """Run (or resume) the stage-2 method of `cfg`; returns the rows of the results table."""
+               params: dict | None = None, show: bool = True, table: str | None = None,
+               settings: tuple = (), callbacks: tuple = (), children: dict | None = None) -> list[dict]:
+    """Run (or resume) the stage-2 method of `cfg`; returns its rows of the results table
+    (`table`: by default run_dir/metrics.parquet). `callbacks`: Ray Train callbacks, e.g. Tune's
+    bridge when the run is a Tune trial; `children`: see stage2_config (default: 1-CPU
+    evaluation tasks in-process, and in a Train job, which reserves no CPU for them, the
+    evaluation runs in rank 0 itself)."""
     run_dir = Path(run_dir).absolute()
-    config = stage2_config(cfg, root, run_dir, stages, experiment, trial_id or run_dir.name, params)
-    watcher = _Watcher(run_dir / "metrics.parquet", cfg.stage2.epochs, cfg.method, show)
+    train = not (in_process or cfg.stage2.num_workers < 1)
+    children = children or ({"cpus": None} if train else {"cpus": 1})
+    own = table is None  # its own table: a part per epoch (progress lines), compacted at the end
+    config = stage2_config(cfg, root, run_dir, stages, experiment, trial_id or run_dir.name, params,
+                           table, settings, children, 1 if own else results.FLUSH_UNITS)
+    if own:  # a sweep's driver prepares and compacts the sweep's table
+        results.prepare(config["table"])
+    mine = f"{config['table'].rstrip('/')}/{config['identity']['trial_id']}"
+    watcher = _Watcher(config["table"], config["identity"]["trial_id"], cfg.stage2.epochs,
+                       cfg.method, show)
     watcher.start()
     try:
-        if in_process or cfg.stage2.num_workers < 1:
+        if not train:
             stage2_loop(config, LocalSession(run_dir))
         else:
-            _fit_trainer(cfg, run_dir, config)
+            _fit_trainer(cfg, run_dir, config, callbacks)
     finally:
         watcher.stop()
-    return results.read_results(run_dir / "metrics.parquet").to_pylist()
+    if own:
+        results.compact(config["table"], config["identity"]["trial_id"])
+    return results.read_results(mine).to_pylist()
 
 
 def stage2_config(cfg: ExperimentConfig, root: str | Path, run_dir: str | Path, stages,
-                  experiment: str, trial_id: str, params: dict | None = None) -> dict:
-    """What `stage2_loop` needs, as plain values (it travels to Train workers)."""
+                  experiment: str, trial_id: str, params: dict | None = None,
+                  table: str | None = None, settings: tuple = (), children: dict | None = None,
+                  flush_units: int = results.FLUSH_UNITS) -> dict:
+    """What `stage2_loop` needs (it travels to Train workers): the config object itself; rows
+    go to the results table `table` (a path or URI; default run_dir/metrics.parquet) with a
+    column for each of the sweep's `settings`; `children`: how evaluation tasks are reserved
+    (evaluate_policy's cpus and placement_group; default 1 CPU each, scheduled by Ray);
+    `flush_units`: epochs per part of the table (the rows in between travel in checkpoints)."""
     run_dir = Path(run_dir).absolute()
     run_dir.mkdir(parents=True, exist_ok=True)
     keys = [s["keys"] for s in stages.teachers]
-    return {"cfg": to_dict(cfg), "root": str(Path(root).absolute()), "data_dir": str(stages.data_dir),
-            "keys": keys, "run_dir": str(run_dir),
+    return {"cfg": cfg, "root": str(Path(root).absolute()), "data_dir": str(stages.data_dir),
+            "keys": keys, "run_dir": str(run_dir), "children": children or {"cpus": 1},
+            "flush_units": flush_units,
+            "table": str(table or run_dir / "metrics.parquet"), "settings": list(settings),
             "identity": results.identity(cfg, experiment, trial_id, params,
                                          (stages.stage0_s, stages.stage1_s),
-                                         {"data": stages.data_dir.name, "teachers": keys})}
+                                         {"data": stages.data_dir.name, "teachers": keys}, settings)}
 
 
-def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
+def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict, callbacks=()) -> None:
     from ray.train import CheckpointConfig, RunConfig, ScalingConfig
     from ray.train.torch import TorchTrainer
 
@@ -247,7 +279,7 @@ def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
         _train_loop_per_worker, train_loop_config=config,
         scaling_config=ScalingConfig(num_workers=s2.num_workers, use_gpu=s2.use_gpu,
                                      resources_per_worker={"CPU": s2.cpus_per_worker}),
-        run_config=RunConfig(name="train", storage_path=str(run_dir),
+        run_config=RunConfig(name="train", storage_path=str(run_dir), callbacks=list(callbacks),
                              checkpoint_config=CheckpointConfig(num_to_keep=2)))
     result = trainer.fit()
     if result.error is not None:
@@ -255,11 +287,13 @@ def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
 
 
 class _Watcher:
-    """Prints one progress line per finished epoch by reading the results table rank 0 writes."""
+    """Prints one progress line per finished epoch from the result parts rank 0 writes (only
+    the parts it has not read yet)."""
 
-    def __init__(self, table: Path, epochs: int, method: str, show: bool):
-        self.table, self.epochs, self.method, self.show = table, epochs, method, show
-        self.seen = -1
+    def __init__(self, table: str, trial_id: str, epochs: int, method: str, show: bool):
+        self.table, self.trial_id, self.epochs, self.method, self.show = (table, trial_id, epochs,
+                                                                          method, show)
+        self.seen, self.parts = -1, set()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -278,12 +312,7 @@ class _Watcher:
             self._poll()
 
     def _poll(self) -> None:
-        if not self.table.exists():
-            return
-        try:
-            rows = results.read_results(self.table).to_pylist()
-        except Exception:  # noqa: BLE001 - a table being replaced is read again next second
-            return
+        rows = results.new_parts(self.table, self.trial_id, self.parts)
         for epoch in sorted({r["epoch"] for r in rows if r["epoch"] > self.seen}):
             epoch_rows = [r for r in rows if r["epoch"] == epoch]
             r = epoch_rows[0]

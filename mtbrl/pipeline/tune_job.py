@@ -1,15 +1,18 @@
-"""The Tune side of a sweep: the trainable (one trial = one stage-2 run, or one transfer study)
-and the driver-side callback that keeps `metrics.parquet` and `trials.parquet` up to date.
+"""The Tune side of a sweep: the trainable (one trial = one stage-2 run, or one transfer study),
+its reservation, and the driver-side callback that keeps `trials.parquet`.
 
-Trials report their new result rows with every `tune.report`, so the tables are built on the
-driver from what Tune delivers (no shared file system needed) and rewritten atomically.
+A trial writes its result rows itself, as Parquet parts of the sweep's results table
+(mtbrl.data.results); Tune carries only a few scalars per report (epoch, loss, mean test
+return), so nothing grows in Tune's own logs and the driver's work per report is constant. When
+a trial finishes, the driver compacts its parts into one and records its final numbers.
+A trial with several Train workers runs a TorchTrainer whose reports reach Tune through Ray's
+own bridge (ray.tune.integration.ray_train.TuneReportCallback).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -17,10 +20,12 @@ from pathlib import Path
 import pyarrow as pa
 from ray import tune
 
-from mtbrl.config import ExperimentConfig, load_preset, stable_hash, to_dict
+from mtbrl.data.results import smoothed_last
 from mtbrl.pipeline import results
+from mtbrl.pipeline.trials import TRIAL_KEY, Plan, Trial
 
 TRIAL_STARTS = "trial_starts.log"
+WRITE_EVERY_S = 5.0  # trials.parquet after a result: at most this often (at once on a state change)
 
 
 class TuneSession:
@@ -39,123 +44,125 @@ class TuneSession:
 
     def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list[dict] | None = None) -> None:
         ckpt = None if checkpoint_dir is None else tune.Checkpoint.from_directory(checkpoint_dir)
-        tune.report({**metrics, "rows_json": json.dumps(rows or [], default=str)}, checkpoint=ckpt)
+        tune.report(metrics, checkpoint=ckpt)  # the rows are in the results table already
 
 
-def trial_config(config: dict) -> tuple[ExperimentConfig, dict]:
-    """The trial's full config and the overrides that distinguish it."""
-    overrides = {**config["point"]["overrides"], **config.get("sampled", {})}
-    cfg = load_preset(config["preset"], config["distribution"], seed=config["seed"],
-                      data_seed=config["data_seed"])
-    cfg = cfg.replace({**config["set"], "stage2.num_workers": config["workers"]})
-    cfg = cfg.replace(overrides)
-    return cfg, {"distribution": cfg.distribution, "seed": cfg.seed, "data_seed": cfg.data_seed,
-                 **overrides}
+def tune_domain(value):
+    """A sweep file's sampled entry as Tune's search space."""
+    (name, values), = value.items()
+    if name == "choice":
+        return tune.choice(values)
+    return (tune.uniform if name == "uniform" else tune.loguniform)(*values)
 
 
-def trial_name(cfg: ExperimentConfig, params: dict) -> str:
-    """Stable across restores: the same trial always resumes the same folder."""
-    return f"{cfg.distribution}-{cfg.method}-seed{cfg.seed}-{stable_hash(params)[:10]}"
+def param_space(plan: Plan, sampled: dict) -> dict:
+    """One grid over the trials' names, and one entry per swept value: Tune's tables get a
+    column per dotted key, and every trial is the one `plan` resolved."""
+    values = {name: t.params for name, t in plan.trials.items()}
+    keys = sorted({k for t in plan.trials.values() for k in t.params})
+    space = {TRIAL_KEY: tune.grid_search(list(plan.trials))}
+    for key in keys:
+        space[key] = tune.sample_from(lambda config, k=key: values[config[TRIAL_KEY]].get(k))
+    space.update({k: tune_domain(v) for k, v in sampled.items()})
+    return space
 
 
-def trial_fn(config: dict) -> None:
+def reservation(plan: Plan) -> tune.PlacementGroupFactory:
+    """The trial's bundle (1 CPU in-process; none when it only drives a TorchTrainer, whose
+    workers Train reserves) and `plan.children` 1-CPU bundles for its child tasks (evaluation,
+    transfer runs): Tune places every child task of the trial in them."""
+    head = {"CPU": 1.0} if plan.in_process else {}
+    return tune.PlacementGroupFactory([head] + [{"CPU": 1.0}] * plan.children)
+
+
+def trial_fn(config: dict, plan: Plan) -> None:
     """One trial: a stage-2 run (or, kind=transfer, a trained policy and its transfer runs)."""
     from mtbrl.pipeline.stages import ensure_stages
-    from mtbrl.pipeline.train_job import load_policy, run_stage2, stage2_config, stage2_loop
-    from mtbrl.pipeline.transfer_job import run_transfer
+    from mtbrl.pipeline.train_job import run_stage2, stage2_config, stage2_loop
 
-    cfg, params = trial_config(config)
-    root = Path(config["root"])
-    name = trial_name(cfg, params)
-    run_dir = root / "runs" / "sweeps" / config["experiment"] / name
+    trial = plan.trial(config)  # resolved once on the driver; Tune's draws applied here
+    root = Path(plan.root)
+    run_dir = root / "runs" / "sweeps" / plan.experiment / trial.name
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / TRIAL_STARTS, "a") as f:  # one line per start: a resumed trial adds one
         f.write(f"{time.time():.3f} pid={os.getpid()}\n")
-    stages = ensure_stages(cfg, root, show=False)
-    if config["point"]["kind"] == "transfer":
-        policy_cfg = cfg.replace({"method": "full"}) if cfg.method != "full" else cfg
-        policy_dir = root / "runs" / "sweeps" / config["experiment"] / "policies" / stable_hash(
-            to_dict(policy_cfg))
-        run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
-        ident = results.identity(cfg, config["experiment"], name, params,
-                                 (stages.stage0_s, stages.stage1_s))
-        rows = run_transfer(cfg, load_policy(policy_dir), run_dir / "transfer.parquet", ident,
-                            show=False, cpus=0)
-        final = max(r["env_steps"] for r in rows)
-        tune.report({"env_steps": final, "rows_json": json.dumps(rows, default=str),
-                     **{f"return_{m}": _mean(r["return"] for r in rows
-                                             if r["method"] == m and r["env_steps"] == final)
-                        for m in cfg.transfer.methods}})
+    stages = ensure_stages(trial.cfg, root, show=False)
+    if trial.kind == "transfer":
+        _transfer_trial(trial, plan, stages)
         return
-    loop_config = stage2_config(cfg, root, run_dir, stages, config["experiment"], name, params)
-    if config["in_process"]:
-        stage2_loop(loop_config, TuneSession())
+    common = dict(table=plan.table, settings=plan.settings)
+    if plan.in_process:
+        stage2_loop(stage2_config(trial.cfg, root, run_dir, stages, plan.experiment, trial.name,
+                                  trial.params, **common), TuneSession())
         return
-    _train_job_in_trial(cfg, root, run_dir, stages, config["experiment"], name, params)
+    import ray
+    from ray.tune.integration.ray_train import TuneReportCallback
+
+    children = {"cpus": 1, "placement_group": ray.util.get_current_placement_group()}
+    run_stage2(trial.cfg, root, run_dir, stages, plan.experiment, trial.name, params=trial.params,
+               show=False, callbacks=(TuneReportCallback(),), children=children, **common)
 
 
-def _train_job_in_trial(cfg, root, run_dir, stages, experiment, name, params) -> None:
-    """A TorchTrainer launched from the trial; its rows are forwarded to Tune as they appear."""
-    from mtbrl.pipeline.train_job import run_stage2
+def _transfer_trial(trial: Trial, plan: Plan, stages) -> None:
+    """The full model of the trial's stage-2 settings (trained once for every trial that shares
+    them), then every transfer method on every test task; curves are cached by what they read."""
+    from mtbrl.pipeline.train_job import POLICY_FILE, load_policy, run_stage2
+    from mtbrl.pipeline.transfer_job import final_returns, locked, run_transfer
 
-    error: list[BaseException] = []
+    cfg, root = trial.cfg, Path(plan.root)
+    policy_cfg = cfg if cfg.method == "full" else cfg.replace({"method": "full"})
+    key = policy_cfg.section_hash(*results.STAGE2_SECTIONS)
+    policy_dir = root / "runs" / "policies" / f"{cfg.distribution}-full-seed{cfg.seed}-{key}"
+    with locked(policy_dir / ".lock"):
+        if not (policy_dir / POLICY_FILE).exists():
+            run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
+    ident = results.identity(cfg, plan.experiment, trial.name, trial.params,
+                             (stages.stage0_s, stages.stage1_s),
+                             {"data": stages.data_dir.name, "policy": key}, plan.settings)
+    writer = results.ResultsWriter(plan.table, trial.name, results.results_schema(plan.settings),
+                                   flush_units=1).start()
 
-    def fit():
-        try:
-            run_stage2(cfg, root, run_dir, stages, experiment, name, params=params, show=False)
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the trial thread below
-            error.append(exc)
+    def report(rows, done, total):
+        tune.report({"curves_done": done, "curves": total,
+                     **{f"return_{m}": v for m, v in final_returns(rows).items()}})
 
-    thread = threading.Thread(target=fit, daemon=True)
-    thread.start()
-    table, sent = run_dir / "metrics.parquet", -1
-    while True:
-        alive = thread.is_alive()
-        if table.exists():
-            try:
-                rows = results.read_results(table).to_pylist()
-            except Exception:  # noqa: BLE001 - being replaced: read again next time
-                rows = []
-            for epoch in sorted({r["epoch"] for r in rows if r["epoch"] > sent}):
-                epoch_rows = [r for r in rows if r["epoch"] == epoch]
-                tune.report({"epoch": epoch, "loss": epoch_rows[0]["loss"],
-                             "mean_return": epoch_rows[0]["mean_return"],
-                             "rows_json": json.dumps(epoch_rows, default=str)})
-                sent = epoch
-        if not alive:
-            break
-        time.sleep(1.0)
-    if error:
-        raise error[0]
-
-
-def _mean(values) -> float | None:
-    values = list(values)
-    return sum(values) / len(values) if values else None
+    run_transfer(cfg, load_policy(policy_dir), writer, ident, show=False, store=root,
+                 policy_key=key, on_curve=report)
 
 
 TRIAL_SCHEMA = pa.schema([
     ("experiment", pa.string()), ("trial_id", pa.string()), ("tune_trial_id", pa.string()),
     ("status", pa.string()), ("kind", pa.string()), ("method", pa.string()),
     ("distribution", pa.string()), ("seed", pa.int64()), ("params", pa.string()),
-    ("epochs_done", pa.int64()), ("final_return", pa.float64()), ("best_return", pa.float64()),
+    ("epochs_done", pa.int64()), ("final_return", pa.float64()), ("smoothed_return", pa.float64()),
+    ("final_returns", pa.string()),
     ("wall_s", pa.float64()), ("stage0_s", pa.float64()), ("stage1_s", pa.float64()),
     ("artifact_hashes", pa.string()), ("error", pa.string()), ("updated_at", pa.float64()),
 ])
 
 
+def error_line(error) -> str:
+    """The line that says what went wrong: the root cause's message, not Ray's traceback."""
+    while getattr(error, "cause", None) is not None and error.cause is not error:
+        error = error.cause
+    text = str(error).strip()
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    if isinstance(error, Exception) and type(error).__module__.startswith("mtbrl"):
+        return f"{type(error).__name__}: {lines[0] if lines else ''}"
+    return lines[-1] if lines else type(error).__name__
+
+
 class ResultsCallback(tune.Callback):
-    """Driver side: upserts every reported row into metrics.parquet and keeps trials.parquet,
-    both rewritten atomically on each event (a crash never leaves a half-written table)."""
+    """Driver side: one row per trial in trials.parquet (rewritten atomically on a state change,
+    and at most every WRITE_EVERY_S on results); a finished trial's parts are compacted."""
 
-    def __init__(self, out: str | Path, experiment: str, show: bool = True, total: int | None = None):
-        self.out, self.experiment, self.show, self.total = Path(out), experiment, show, total
+    def __init__(self, out: str | Path, plan: Plan, show: bool = True):
+        self.out, self.plan, self.show = Path(out), plan, show
         self.trials: dict[str, dict] | None = None
+        self.written = 0.0
 
-    def __setstate__(self, state: dict) -> None:
-        """Tune pickles the callback with the experiment and unpickles it on `resume`: fill in the
-        settings an older mtbrl did not have, and read the trials table afresh from disk."""
-        self.__dict__.update({"show": True, "total": None, **state, "trials": None})
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "trials": None}  # reread from disk on restore
 
     def on_trial_start(self, iteration, trials, trial, **info):
         self._record(trial, "RUNNING")
@@ -164,18 +171,20 @@ class ResultsCallback(tune.Callback):
         self._record(trial, "RUNNING", result)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
-        row = self._record(trial, "TERMINATED")
+        row = self._record(trial, "TERMINATED", final=True)
         if self.show:
-            ret = row.get("final_return")
             done = sum(t["status"] == "TERMINATED" for t in self.trials.values())
-            total = self.total or len(trials)  # Tune creates trials lazily
+            ret = row.get("final_return")
             tail = "" if ret is None else f": final test return {ret:.1f}"
-            print(f"  trial {row['trial_id']} finished ({done}/{total}){tail}", flush=True)
+            if row.get("final_returns"):
+                tail = ": " + ", ".join(f"{m} {v:.1f}" for m, v in json.loads(row["final_returns"]).items())
+            print(f"  trial {row['trial_id']} finished ({done}/{len(self.plan.trials)}){tail}", flush=True)
 
     def on_trial_error(self, iteration, trials, trial, **info):
-        row = self._record(trial, "ERROR", error=str(getattr(trial, "error_file", "") or "error"))
+        error = trial.get_error() if hasattr(trial, "get_error") else None
+        row = self._record(trial, "ERROR", error=error_line(error) if error else "error")
         if self.show:
-            print(f"  trial {row['trial_id']} failed: see {row['error']}", flush=True)
+            print(f"  trial {row['trial_id']} failed: {row['error']}", flush=True)
 
     def _load(self) -> dict[str, dict]:
         if self.trials is None:
@@ -187,81 +196,99 @@ class ResultsCallback(tune.Callback):
                 self.trials = {r["trial_id"]: r for r in pq.read_table(path).to_pylist()}
         return self.trials
 
-    def _record(self, trial, status: str, result: dict | None = None, error: str | None = None) -> None:
+    def _record(self, trial, status: str, result: dict | None = None, error: str | None = None,
+                final: bool = False) -> dict:
         trials = self._load()
-        cfg, params = trial_config(trial.config)
-        name = trial_name(cfg, params)
+        base, name, params = self.plan.name(trial.config)
+        stage0, stage1, hashes = self.plan.stage_times.get(base.name, (None, None, None))
         row = trials.get(name) or {
-            "experiment": self.experiment, "trial_id": name, "kind": trial.config["point"]["kind"],
-            "method": cfg.method, "distribution": cfg.distribution, "seed": cfg.seed,
-            "params": json.dumps(params, sort_keys=True, default=str), "epochs_done": 0}
+            "experiment": self.plan.experiment, "trial_id": name, "kind": base.kind,
+            "method": params.get("method", base.cfg.method), "distribution": base.cfg.distribution,
+            "seed": base.cfg.seed, "params": json.dumps(params, sort_keys=True, default=str),
+            "stage0_s": stage0, "stage1_s": stage1, "artifact_hashes": hashes}
+        changed = row.get("status") != status
         row.update({"tune_trial_id": trial.trial_id, "status": status, "updated_at": time.time()})
         if error is not None:
             row["error"] = error
-        rows = json.loads(result.get("rows_json", "[]")) if result else []
-        if rows:
-            results.upsert(self.out / "metrics.parquet", rows)
-            first = rows[0]
-            row.update({k: first.get(k) for k in ("stage0_s", "stage1_s", "artifact_hashes")})
-            row["wall_s"] = max(r.get("wall_s") or 0.0 for r in rows) or row.get("wall_s")
-            if first.get("epoch") is not None:
-                row["epochs_done"] = max(row.get("epochs_done") or 0, first["epoch"] + 1)
-            evaluated = [r["mean_return"] for r in rows if r.get("mean_return") is not None]
-            if rows[0]["kind"] == "transfer":
-                last = max(r["env_steps"] for r in rows)
-                evaluated = [_mean(r["return"] for r in rows if r["env_steps"] == last)]
-            if evaluated:
-                row["final_return"] = evaluated[-1]
-                row["best_return"] = max([v for v in (row.get("best_return"), *evaluated) if v is not None])
+        if result:
+            if result.get("epoch") is not None:
+                row["epochs_done"] = int(result["epoch"]) + 1
+            if result.get("mean_return") is not None:
+                row["final_return"] = float(result["mean_return"])
+            if result.get("wall_s") is not None:
+                row["wall_s"] = float(result["wall_s"])
+            returns = {k[len("return_"):]: v for k, v in result.items() if k.startswith("return_")}
+            if returns:
+                row["final_returns"] = json.dumps(returns, sort_keys=True)
+        if final:
+            row.update(self._finish(name))
         trials[name] = row
-        table = pa.Table.from_pylist([{c: r.get(c) for c in TRIAL_SCHEMA.names} for r in trials.values()],
-                                     schema=TRIAL_SCHEMA)
-        results.write_table(self.out / "trials.parquet", table)
+        if changed or final or time.time() - self.written >= WRITE_EVERY_S:
+            self._write()
         return row
 
+    def _finish(self, name: str) -> dict:
+        """Compact the trial's parts; its final numbers from its own rows."""
+        table = results.compact(self.plan.table, name)
+        if table is None:
+            return {}
+        rows = [r for r in table.select(["kind", "method", "epoch", "env_steps", "task_index",
+                                         "return", "mean_return", "wall_s"]).to_pylist()]
+        walls = [r["wall_s"] for r in rows if r["wall_s"] is not None]
+        out = {"wall_s": max(walls)} if walls else {}
+        if rows[0]["kind"] == "transfer":
+            from mtbrl.pipeline.transfer_job import final_returns
 
-def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show: bool = True):
-    """Build (or restore) the Tuner of `spec` and run it to the end."""
+            return {**out, "final_returns": json.dumps(final_returns(rows), sort_keys=True)}
+        by_epoch = {r["epoch"]: r["mean_return"] for r in rows if r["task_index"] >= 0}
+        series = [by_epoch[e] for e in sorted(by_epoch)]
+        out["epochs_done"] = max(r["epoch"] for r in rows) + 1
+        if series:
+            out.update(final_return=series[-1], smoothed_return=smoothed_last(series))
+        return out
+
+    def _write(self) -> None:
+        table = pa.Table.from_pylist([{c: r.get(c) for c in TRIAL_SCHEMA.names}
+                                      for r in self.trials.values()], schema=TRIAL_SCHEMA)
+        results.write_table(self.out / "trials.parquet", table)
+        self.written = time.time()
+
+
+def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
+           show: bool = True) -> list[tuple[str, str | None]]:
+    """Build (or restore) the Tuner of the sweep and run it to the end; returns every trial's
+    name and its error line (None: finished)."""
     import ray
 
-    from mtbrl.pipeline.sweep import tune_domain
-
-    in_process = spec.runs_in_process
-    cpus = 1.0 if in_process else 0.01  # a trial that starts a TorchTrainer holds ~no CPU itself
-    trainable = tune.with_resources(trial_fn, {"cpu": cpus})
-    path = storage.rstrip("/") + "/" + spec.experiment
-    workers = spec.workers_per_trial
-    per_trial = 1 if in_process else workers
-    limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
+    trainable = tune.with_resources(tune.with_parameters(trial_fn, plan=plan), reservation(plan))
+    path = storage.rstrip("/") + "/" + plan.experiment
+    per_trial = sum(b.get("CPU", 0) for b in reservation(plan).bundles)
+    if not plan.in_process:
+        per_trial += plan.workers * spec.base_config(spec.distributions[0]).stage2.cpus_per_worker
+    cpus = ray.cluster_resources().get("CPU", 1)
+    limit = spec.max_concurrent_trials or max(1, int(cpus // per_trial))
     restoring = resume and tune.Tuner.can_restore(path)
-    n_trials = len(spec.trial_configs())
     # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if restoring:
         tuner = tune.Tuner.restore(path, trainable, resume_unfinished=True, resume_errored=True)
     else:
-        param_space = {
-            "distribution": tune.grid_search(spec.distributions), "seed": tune.grid_search(spec.seeds),
-            "data_seed": tune.grid_search(spec.data_seeds),
-            "point": tune.grid_search(spec.points()),
-            "sampled": {k: tune_domain(v) for k, v in spec.sampled().items()},
-            "preset": spec.preset, "set": spec.set, "workers": workers,
-            "in_process": in_process, "root": str(root), "experiment": spec.experiment}
         tuner = tune.Tuner(
-            trainable, param_space=param_space,
-            tune_config=tune.TuneConfig(num_samples=spec.num_samples, max_concurrent_trials=limit),
-            run_config=tune.RunConfig(name=spec.experiment, storage_path=storage,
-                                      callbacks=[ResultsCallback(str(out), spec.experiment, show,
-                                                                 n_trials)],
+            trainable, param_space=param_space(plan, spec.sampled()),
+            tune_config=tune.TuneConfig(num_samples=1, max_concurrent_trials=limit),
+            run_config=tune.RunConfig(name=plan.experiment, storage_path=storage,
+                                      callbacks=[ResultsCallback(str(out), plan, show)],
                                       failure_config=tune.FailureConfig(max_failures=1),
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                                       verbose=0))
     if show:
-        print(f"sweep {spec.experiment}: {n_trials} trials, at most {limit} at a time"
-              + (" (resumed)" if restoring else ""), flush=True)
+        print(f"sweep {plan.experiment}: {len(plan.trials)} trials, at most {limit} at a time, "
+              f"each holding {per_trial:g} CPUs" + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
-    errors = [r for r in grid if r.error is not None]
+    outcome = [(plan.name(r.config)[1], None if r.error is None else error_line(r.error))
+               for r in grid]
     if show:
-        print(f"sweep {spec.experiment}: {len(grid) - len(errors)} trials finished, "
-              f"{len(errors)} failed; results in {out}")
-    return grid
+        failed = sum(e is not None for _, e in outcome)
+        print(f"sweep {plan.experiment}: {len(outcome) - failed} trials finished, {failed} failed; "
+              f"results in {out}", flush=True)
+    return outcome

@@ -19,10 +19,7 @@ def ensure_ray(address: str | None = None, num_cpus: int | None = None) -> None:
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     address = address or os.environ.get("RAY_ADDRESS")
-    # Workers must import the package the driver uses, also from a source checkout.
-    src = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(
-        p for p in (src, os.environ.get("PYTHONPATH", "")) if p)}}
+    runtime_env = package_runtime_env()
     if address:
         ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
     else:
@@ -30,6 +27,54 @@ def ensure_ray(address: str | None = None, num_cpus: int | None = None) -> None:
         ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
                  object_store_memory=DEFAULT_OBJECT_STORE, runtime_env=runtime_env,
                  log_to_driver=False)
+
+
+def package_runtime_env() -> dict:
+    """Workers import the package this driver runs, wherever they are: Ray uploads the `mtbrl`
+    folder (py_modules) and puts it first on every worker's path, so a node needs only the
+    dependencies installed, not this checkout or the same version of mtbrl."""
+    import mtbrl
+
+    return {"py_modules": [os.path.dirname(os.path.abspath(mtbrl.__file__))],
+            "excludes": ["__pycache__", "*.pyc"]}
+
+
+def check_workspace(root: str, timeout: float = 120.0) -> None:
+    """Fail at once, in one line, if a node of the cluster cannot see the workspace `root`
+    (stages 0-1 artifacts, Train checkpoints and results live there; it must be one file system
+    mounted at the same path on every node). A file written here is looked for on each node."""
+    import uuid
+
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    from mtbrl.errors import MtbrlError
+
+    token = uuid.uuid4().hex
+    probe = os.path.join(root, ".mtbrl", f"visible-{token}")
+    os.makedirs(os.path.dirname(probe), exist_ok=True)
+    with open(probe, "w") as f:
+        f.write(token)
+
+    @ray.remote(num_cpus=0)
+    def sees(path: str, expected: str) -> bool:
+        try:
+            with open(path) as f:
+                return f.read() == expected
+        except OSError:
+            return False
+
+    try:
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        refs = [sees.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+            n["NodeID"], soft=False)).remote(probe, token) for n in nodes]
+        blind = [n for n, ok in zip(nodes, ray.get(refs, timeout=timeout)) if not ok]
+    finally:
+        os.unlink(probe)
+    if blind:
+        where = ", ".join(f"{n.get('NodeManagerAddress')} (node {n['NodeID'][:8]})" for n in blind)
+        raise MtbrlError(f"workspace {root} is not visible from Ray node {where}: put --root on a "
+                         "file system that every node mounts at the same path (docs/cluster.md)")
 
 
 def assigned_cpus(default: int = 1) -> int:

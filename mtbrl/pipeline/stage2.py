@@ -108,7 +108,7 @@ def evaluation_tasks(cfg: ExperimentConfig, protocol: EvalConfig | None = None) 
     return tasks[: ev.max_tasks] if ev.max_tasks else tasks
 
 
-@ray.remote(num_cpus=0)
+@ray.remote(num_cpus=1)
 def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed, env_options):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
@@ -117,12 +117,29 @@ def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from,
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
-def evaluate_policy(policy, cfg: ExperimentConfig, seed: int,
-                    protocol: EvalConfig | None = None) -> list:
-    """Alg. 5 on every evaluation task, one Ray remote task per task; `protocol` (default
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
+                    placement_group=None, protocol: EvalConfig | None = None) -> list:
+    """Alg. 5 on every evaluation task, one Ray remote task of `cpus` CPUs per task (in
+    `placement_group` when given: a Tune trial's reservation), or with cpus=None one after
+    another in this process (where no CPU is reserved for child tasks); `protocol` (default
     cfg.evaluation) says how many episodes on how many tasks."""
-    ref = ray.put(copy.deepcopy(policy))
     ev = protocol or cfg.evaluation
-    return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
-                                            ev.report_from, seed + 1000 * i, to_dict(cfg.env))
-                    for i, task in enumerate(evaluation_tasks(cfg, ev))])
+    tasks = evaluation_tasks(cfg, ev)
+    env_options = to_dict(cfg.env)
+    if cpus is None:
+        import mtbrl.envs  # noqa: F401
+
+        return [evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
+                                                              horizon=ev.horizon, **env_options),
+                              ev.episodes, ev.report_from, seed + 1000 * i)
+                for i, task in enumerate(tasks)]
+    options = {"num_cpus": cpus}
+    if placement_group is not None:
+        from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(placement_group)
+    ref = ray.put(copy.deepcopy(policy))
+    return ray.get([_evaluate_remote.options(**options).remote(
+                        ref, cfg.distribution, task, ev.horizon, ev.episodes, ev.report_from,
+                        seed + 1000 * i, env_options)
+                    for i, task in enumerate(tasks)])

@@ -17,10 +17,12 @@ from mtbrl.config import (BCQConfig, ContextualBCQConfig, DistillConfig, Ensembl
                           PEARLConfig)
 from mtbrl.data import MultiTaskBatch, TaskBatch
 
+from learning import SEED, check
+
 OBS, ACT, K = 4, 2, 3
 
 
-def tiny_batches(n=64, seed=0) -> MultiTaskBatch:
+def tiny_batches(n=64, seed=SEED) -> MultiTaskBatch:
     rng = np.random.default_rng(seed)
     out = []
     for k in range(K):
@@ -45,7 +47,7 @@ class Fixed:
 
 
 def distill(variant="full", **cfg_kw):
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     batches = tiny_batches()
     teachers = [BCQ(OBS, ACT, 1.0, BCQConfig(actor_hidden=(16,), critic_hidden=(16,),
                                              vae_hidden=(16,))) for _ in range(K)]
@@ -56,20 +58,22 @@ def distill(variant="full", **cfg_kw):
                         nr_contexts=3, reward_threshold=10.0, lr=1e-3, **cfg_kw)
     students = Students(OBS, ACT, 1.0, cfg)
     return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, list(range(K)), K,
-                       seed=0, relabeller=Relabeller(ensembles))
+                       seed=SEED, relabeller=Relabeller(ensembles))
 
 
 def contextual():
     cfg = ContextualBCQConfig(critic_hidden=(32,), vae_hidden=(32,), actor_hidden=(32,),
                               context_size=16)
+    torch.manual_seed(SEED)
     return ContextualBCQ(OBS, ACT, 1.0, BCQConfig(batch_size=32, lr=1e-3), cfg, 3, (16,),
-                         tiny_batches(), list(range(K)), K, seed=0)
+                         tiny_batches(), list(range(K)), K, seed=SEED)
 
 
 def pearl():
+    torch.manual_seed(SEED)
     return BatchPEARL(OBS, ACT, 1.0, PEARLConfig(latent_dim=3, hidden=(32,), context_size=16,
                                                    batch_size=32), (16,), tiny_batches(),
-                      list(range(K)), K, seed=0, lr=1e-3)
+                      list(range(K)), K, seed=SEED, lr=1e-3)
 
 
 METHODS = {"full": lambda: distill("full"), "no_relabelling": lambda: distill("no_relabelling"),
@@ -79,15 +83,16 @@ FALLING = {"full": "loss", "no_relabelling": "q_loss", "no_triplet": "loss", "ne
            "contextual_bcq": "critic_loss", "pearl": "critic_loss"}
 
 
+@pytest.mark.learning
 @pytest.mark.parametrize("method", list(METHODS))
 def test_update_runs_and_loss_falls_on_a_fixed_batch(method):
     fixed = Fixed(METHODS[method]())
     first = fixed.step()
     assert all(np.isfinite(v) for v in first.values())
-    for _ in range(150):
+    for _ in range(300):  # 150 left PEARL's critic at 0.69x its first loss on seed 0: the edge
         last = fixed.step()
     key = FALLING[method]
-    assert last[key] < 0.7 * first[key], (first[key], last[key])
+    check(f"{method} {key} after 300 steps / 0.7 first", last[key], 0.7 * first[key])
 
 
 @pytest.mark.parametrize("method", list(METHODS))

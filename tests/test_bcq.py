@@ -12,6 +12,8 @@ from mtbrl.config import BCQConfig, EnsembleConfig
 from mtbrl.data import TaskBatch, Transitions
 from mtbrl.nets import MLP, EnsembleMLP
 
+from learning import SEED, check
+
 CFG = BCQConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), vae_hidden=(64, 64), lr=1e-3,
                 batch_size=64)
 
@@ -24,14 +26,16 @@ def fixed_batch(n=64, obs_dim=3, act_dim=2, seed=0, terminal=0.0):
                        torch.full((n, 1), terminal))
 
 
+@pytest.mark.learning
 def test_update_reduces_critic_loss_on_a_fixed_batch():
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     agent = BCQ(3, 2, 1.0, CFG)
-    batch = fixed_batch()
+    batch = fixed_batch(seed=SEED)
     first = agent.update(batch)["critic_loss"]
     for _ in range(300):
         last = agent.update(batch)["critic_loss"]
-    assert np.isfinite(last) and last < 0.5 * first
+    assert np.isfinite(last)
+    check("BCQ critic loss after 300 updates", last, 0.5 * first)
 
 
 def test_target_uses_one_minus_terminal():
@@ -57,11 +61,12 @@ def test_perturbation_stays_within_phi_max_action():
     assert moved.abs().max() <= 2.0
 
 
+@pytest.mark.learning
 def test_vae_reconstructs_a_one_dimensional_action_manifold():
     """Actions lie on the curve a = (sin t, cos t) with t = s; samples must land near it."""
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     agent = BCQ(1, 2, 1.0, BCQConfig(vae_hidden=(64, 64), lr=3e-3))
-    for _ in range(1500):
+    for _ in range(3000):  # 1500 steps reached 0.092 of the 0.1 bound on seed 1
         s = torch.rand(128, 1) * 2 - 1
         a = torch.cat([torch.sin(s), torch.cos(s)], dim=1) * 0.9
         loss = agent.vae.loss(s, a)
@@ -74,7 +79,7 @@ def test_vae_reconstructs_a_one_dimensional_action_manifold():
     truth = torch.cat([torch.sin(s), torch.cos(s)], dim=1) * 0.9
     err = (sample - truth).norm(dim=1).mean().item()
     random_err = (torch.rand(256, 2) * 2 - 1 - truth).norm(dim=1).mean().item()
-    assert err < 0.1 and err < 0.1 * random_err
+    check("VAE sample distance to the manifold", err, min(0.1, 0.1 * random_err))
 
 
 def test_save_load_gives_the_same_actions(tmp_path):
@@ -116,8 +121,9 @@ def test_batched_ensemble_equals_separate_mlps():
         torch.testing.assert_close(ens(per_member)[i], m(per_member[i]))
 
 
+@pytest.mark.learning
 def test_reward_ensemble_is_confident_on_data_and_uncertain_far_away():
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     n = 2000
     obs = torch.rand(n, 3) * 2 - 1
     action = torch.rand(n, 2) * 2 - 1
@@ -126,14 +132,14 @@ def test_reward_ensemble_is_confident_on_data_and_uncertain_far_away():
     cfg = EnsembleConfig(members=8, hidden=(64,), lr=3e-3, batch_size=128, steps=800)
     model = PredictionEnsemble(3, 2, "reward", cfg)
     trainer = EnsembleTrainer(model, batch)
-    gen = torch.Generator().manual_seed(0)
+    gen = torch.Generator().manual_seed(SEED)
     losses = [trainer.update(gen)["loss"] for _ in range(cfg.steps)]
-    assert np.mean(losses[-50:]) < 0.1 * np.mean(losses[:10])
+    check("reward ensemble loss, last 50 steps", np.mean(losses[-50:]), 0.1 * np.mean(losses[:10]))
     mean, std = model.mean_std(obs[:200], action[:200])
     assert mean.shape == (200, 1) and std.shape == (200, 1)
-    assert (mean - reward[:200]).abs().mean() < 0.1
+    check("reward ensemble mean error on data", (mean - reward[:200]).abs().mean().item(), 0.1)
     far_mean, far_std = model.mean_std(obs[:200] * 8, action[:200] * 8)
-    assert far_std.mean() > 5 * std.mean()
+    check("reward ensemble std on data / std far away", 5 * std.mean().item(), far_std.mean().item())
 
 
 def test_one_member_ensemble_has_zero_std():
@@ -142,11 +148,12 @@ def test_one_member_ensemble_has_zero_std():
     assert torch.all(std == 0)
 
 
+@pytest.mark.learning
 def test_next_state_ensemble_predicts_states():
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     n = 1000
-    obs = np.random.default_rng(0).normal(size=(n, 3)).astype(np.float32)
-    act = np.random.default_rng(1).uniform(-1, 1, (n, 2)).astype(np.float32)
+    obs = np.random.default_rng(SEED).normal(size=(n, 3)).astype(np.float32)
+    act = np.random.default_rng(SEED + 1).uniform(-1, 1, (n, 2)).astype(np.float32)
     nxt = obs + 0.1 * np.concatenate([act, act[:, :1]], 1)
     batch = TaskBatch(obs, act, np.zeros(n), nxt, np.zeros(n))
     model = PredictionEnsemble(3, 2, "next_state", EnsembleConfig(members=4, hidden=(64, 64),
@@ -156,7 +163,7 @@ def test_next_state_ensemble_predicts_states():
         trainer.update()
     mean, std = model.mean_std(torch.from_numpy(obs[:50]), torch.from_numpy(act[:50]))
     assert mean.shape == (50, 3) and std.shape == (50, 3)
-    assert (mean - torch.from_numpy(nxt[:50])).abs().mean() < 0.02
+    check("next-state ensemble mean error", (mean - torch.from_numpy(nxt[:50])).abs().mean().item(), 0.02)
 
 
 def test_bad_target_name():

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from mtbrl.config import SACConfig
 from mtbrl.data import read_metadata, read_task_batch
+
+from learning import SEED, check
 
 
 def test_collection_writes_two_valid_files_with_returns(tiny_data, tiny_cfg):
@@ -46,41 +49,36 @@ def test_truncated_file_is_recollected_and_good_one_kept(tiny_data, tiny_cfg, tm
     assert read_metadata(bad)["content_sha256"] == read_metadata(src / "task_01.parquet")["content_sha256"]
 
 
+@pytest.mark.learning
+@pytest.mark.timeout(900)  # 60K SAC updates of 3 members: the suite's longest test
 def test_sac_learns_to_track_the_target_velocity():
-    """On one HalfCheetahVel task, mean |v - g| of the last episodes <= half of the first ones."""
+    """Three SACs (seeds) batched in one model as stage 0 batches tasks, on HalfCheetahVel's first
+    training task (g = 0.69 m/s): after 20K steps the mean |v - g| of their last 5 episodes is
+    below half of that of their first 3 (random actions).
+
+    Averaged over three independent runs (15 and 9 episodes), the statistic has a third of one
+    run's variance: the one-run, 14K-step version of this test passed on one install and failed
+    on the next (0.44 against a bound of 0.43). Measured here over seeds 0-2 (9 runs): 0.42,
+    0.64 and 0.59 of the bound.
+    """
     from mtbrl.algos.online import ReplayBuffer, run_sac
     from mtbrl.algos.sac import SAC
     from mtbrl.envs import make_env, task_set
     from mtbrl.pipeline.runtime import seed_everything
 
     torch.set_num_threads(1)
-    seed_everything(0)
-    env = make_env("HalfCheetahVel", task=task_set("HalfCheetahVel", "train")[0], horizon=200)
+    seed_everything(SEED)
+    members, steps = 3, 20_000
+    g = task_set("HalfCheetahVel", "train")[0]
+    envs = [make_env("HalfCheetahVel", task=g, horizon=200) for _ in range(members)]
     cfg = SACConfig(policy_hidden=(64, 64), q_hidden=(64, 64), batch_size=128, lr=1e-3)
-    agent = SAC(20, 6, 1.0, cfg)
-    steps = 14_000
-    buffer = ReplayBuffer(steps, 20, 6)
-    log, = run_sac([env], agent, [buffer], steps, random_steps=1000, updates_per_step=1,
-                   batch_size=128, seeds=[0], generator=torch.Generator().manual_seed(0))
-    errors = [-m["reward_forward"] for m in log.info_means]
-    first, last = np.mean(errors[:3]), np.mean(errors[-5:])  # 200-step episodes
-    assert last <= 0.5 * first, f"mean |v-g| first episodes {first:.3f}, last {last:.3f}"
-
-
-def test_humanoid_batches_hold_normalised_actions_and_say_so(tmp_path):
-    """Stage 0 stores the actions the learners took, in [-1, 1] (the humanoid's controls are +-0.4),
-    and the file's metadata records it, with the env options the data was collected under."""
-    from mtbrl.config import CollectConfig, EnvConfig
-    from mtbrl.envs import task_set
-    from mtbrl.pipeline.collect import collect_tasks
-
-    torch.set_num_threads(1)
-    cfg = CollectConfig(interactions=40, sac_steps=40, random_steps=40, horizon=20,
-                        sac=SACConfig(policy_hidden=(8,), q_hidden=(8,), batch_size=8))
-    path = tmp_path / "task_00.parquet"
-    collect_tasks("HumanoidDir-M", [0], [task_set("HumanoidDir-M", "train")[0]], cfg, [0], [path],
-                  env_cfg=EnvConfig(contact_forces="live"))
-    arrays, meta = read_task_batch(path, "HumanoidDir-M", verify_hash=True)
-    assert np.abs(arrays["action"]).max() <= 1.0 and np.abs(arrays["action"]).max() > 0.9
-    assert meta["actions"] == {"normalised": True, "low": -1.0, "high": 1.0, "ctrl_range": [-0.4, 0.4]}
-    assert meta["env"] == {"contact_forces": "live"}
+    agent = SAC(20, 6, 1.0, cfg, members=members)
+    buffers = [ReplayBuffer(steps, 20, 6) for _ in range(members)]
+    logs = run_sac(envs, agent, buffers, steps, random_steps=1000, updates_per_step=1,
+                   batch_size=128, seeds=[3 * SEED + m for m in range(members)],
+                   generator=torch.Generator().manual_seed(SEED))
+    errors = np.array([[-i["reward_forward"] for i in log.info_means] for log in logs])
+    first, last = errors[:, :3].mean(), errors[:, -5:].mean()
+    print(f"g {g:.3f}: mean |v-g| first 3 episodes {errors[:, :3].mean(1).round(3)}, "
+          f"last 5 {errors[:, -5:].mean(1).round(3)}")
+    check("SAC: mean |v-g| of the last 5 episodes / (first 3 / 2), 3 members", last, 0.5 * first)

@@ -19,6 +19,8 @@ from mtbrl.pipeline.artifacts import load_torch
 from mtbrl.pipeline.stages import Stages
 from mtbrl.pipeline.train_job import first_step_gradients, run_stage2
 
+from learning import SEED, check
+
 
 @pytest.fixture(scope="module")
 def stages(tiny_data, tiny_teachers):
@@ -42,14 +44,15 @@ def latest_state(run_dir: Path) -> dict:
     return load_torch(checkpoints(run_dir)[-1] / "state.pt")
 
 
+@pytest.mark.learning
 def test_one_worker_run_learns_and_checkpoints_every_epoch(stages, tiny_cfg, tiny_root, tmp_path):
     cfg = tiny_cfg.replace({"stage2.epochs": 3, "stage2.steps_per_epoch": 20,
-                            "teachers.checkpoint_every": 100})
+                            "teachers.checkpoint_every": 100, "seed": SEED})
     rows = run_stage2(cfg, tiny_root, tmp_path / "run", stages, show=False)
     epochs = sorted({r["epoch"] for r in rows})
     assert epochs == [0, 1, 2]
     loss = {r["epoch"]: r["loss"] for r in rows}
-    assert loss[2] < loss[0]
+    check("1 worker: distillation loss at epoch 2 / epoch 0", loss[2], loss[0])
     evaluated = [r for r in rows if r["task_index"] >= 0]
     assert {r["task_index"] for r in evaluated} == {0, 1}
     assert all(len(r["episode_returns"]) == cfg.evaluation.episodes for r in evaluated)
@@ -65,19 +68,22 @@ from mtbrl.pipeline.stages import ensure_stages
 from mtbrl.pipeline.train_job import run_stage2
 ensure_ray(address=sys.argv[1])
 cfg = load_preset("tiny", "HalfCheetahVel").replace(
-    {"stage2.epochs": 4, "stage2.steps_per_epoch": 60, "stage2.num_workers": 2})
+    {"stage2.epochs": 4, "stage2.steps_per_epoch": 60, "stage2.num_workers": 2,
+     "seed": int(sys.argv[4])})
 stages = ensure_stages(cfg, sys.argv[2], show=False)
 run_stage2(cfg, sys.argv[2], sys.argv[3], stages, show=False)
 """
 
 
+@pytest.mark.learning
 def test_two_worker_run_killed_after_epoch_one_resumes_exactly(stages, tiny_cfg, tiny_root,
                                                                 tmp_path, ray_session):
     cfg = tiny_cfg.replace({"stage2.epochs": 4, "stage2.steps_per_epoch": 60,
-                            "stage2.num_workers": 2})
+                            "stage2.num_workers": 2, "seed": SEED})
     killed = tmp_path / "killed"
     address = ray_session.get_runtime_context().gcs_address
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, address, str(tiny_root), str(killed)],
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, address, str(tiny_root), str(killed),
+                             str(SEED)],
                             env={**os.environ, "PYTHONPATH": os.getcwd()})
     # Train resumes from the checkpoints its manager has registered (its snapshot file); a
     # checkpoint folder written but not yet registered when the driver dies is redone
@@ -107,7 +113,7 @@ def test_two_worker_run_killed_after_epoch_one_resumes_exactly(stages, tiny_cfg,
     straight = tmp_path / "straight"
     straight_rows = run_stage2(cfg, tiny_root, straight, stages, show=False)
     loss = {r["epoch"]: r["loss"] for r in straight_rows}
-    assert loss[3] < loss[0], "2 workers: the loss falls"
+    check("2 workers: distillation loss at epoch 3 / epoch 0", loss[3], loss[0])
     assert len(checkpoints(straight)) == 2 and latest_state(straight)["epoch"] == 3
     a, b = latest_state(killed), latest_state(straight)
     assert a["epoch"] == b["epoch"] == 3

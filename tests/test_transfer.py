@@ -16,12 +16,14 @@ from mtbrl.algos.transfer import METHODS, collect_with_policy, imitate, make_age
 from mtbrl.config import DistillConfig, SACConfig, TransferConfig
 from mtbrl.envs import make_env
 
+from learning import SEED, check
+
 OBS, ACT, LATENT = 5, 2, 3
 Q_HIDDEN = (32, 32)
 
 
 def students(obs_dim=OBS, act_dim=ACT) -> Students:
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     cfg = DistillConfig(latent_dim=LATENT, encoder_hidden=(16,), q_hidden=Q_HIDDEN, g_hidden=(16,),
                         xi_hidden=(16,))
     return Students(obs_dim, act_dim, 1.0, cfg)
@@ -53,15 +55,17 @@ def test_mbml_init_starts_both_critics_and_targets_from_q_d():
         make_agent("bc", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN)
 
 
+@pytest.mark.learning
 def test_imitation_fits_the_collected_actions_and_sets_the_target_policy():
     env = make_env("HalfCheetahVel", horizon=20)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     s = students(obs_dim, act_dim)
-    obs, actions, z = collect_with_policy(s, env, 50, seed=0)
+    obs, actions, z = collect_with_policy(s, env, 50, seed=SEED)
     assert obs.shape == (50, obs_dim) and actions.shape == (50, act_dim) and z.shape == (LATENT,)
     agent = make_agent("mbml_init", obs_dim, act_dim, 1.0, tiny_transfer(), Q_HIDDEN, s, z)
-    curve = imitate(agent, obs, actions, 200, 32, torch.Generator().manual_seed(0))
-    assert np.mean(curve[-20:]) < np.mean(curve[:20]) - 0.5, (curve[:3], curve[-3:])
+    curve = imitate(agent, obs, actions, 200, 32, torch.Generator().manual_seed(SEED))
+    # the NLL falls by more than 0.5 nats from the first 20 steps to the last 20
+    check("imitation: 0.5 nats / NLL drop", 0.5, np.mean(curve[:20]) - np.mean(curve[-20:]))
     for p, q in zip(agent.policy.parameters(), agent.policy_target.parameters()):
         torch.testing.assert_close(p, q, rtol=0, atol=0)
 

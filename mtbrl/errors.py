@@ -8,7 +8,7 @@ class MtbrlError(Exception):
 
 
 class ConfigError(MtbrlError, ValueError):
-    """A config file or key is unknown, mistyped, or inconsistent."""
+    """A config file or key is unknown, mistyped, out of range, or inconsistent."""
 
 
 class TaskError(MtbrlError, ValueError):
@@ -25,3 +25,38 @@ class ArtifactError(MtbrlError, FileNotFoundError):
 
 class TrainingError(MtbrlError, RuntimeError):
     """Training cannot continue (NaN loss, empty context after relabelling, ...)."""
+
+
+class StorageError(MtbrlError, OSError):
+    """A file could not be written: disk full, a read-only folder, no permission."""
+
+
+class BusyError(MtbrlError):
+    """Another live process (e.g. a second sweep driver) holds what this command needs."""
+
+
+class Interrupted(MtbrlError):
+    """The user stopped the command (Ctrl-C); the message says how to continue. Exit 130."""
+
+
+def root_cause(exc: BaseException) -> BaseException:
+    """The error a Ray task, Train worker or trial raised, under Ray's wrappers (RayTaskError's
+    `cause`, a Train job's `worker_failures`)."""
+    seen = set()
+    while id(exc) not in seen:
+        seen.add(id(exc))
+        inner = getattr(exc, "cause", None)
+        failures = getattr(exc, "worker_failures", None)
+        if not isinstance(inner, BaseException) and isinstance(failures, dict) and failures:
+            inner = failures[sorted(failures)[0]]
+        if not isinstance(inner, BaseException):
+            break
+        exc = inner
+    return exc
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of `exc` (of its root cause, see `root_cause`) as one line."""
+    exc = root_cause(exc)
+    text = str(exc).strip() or exc.__class__.__name__
+    return text.splitlines()[0] if isinstance(exc, MtbrlError) else " ".join(text.split())

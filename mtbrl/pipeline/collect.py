@@ -3,6 +3,11 @@
 A rerun skips every task whose file is complete and valid and redoes the missing or broken ones;
 each file is renamed into place only when its task finished, so a killed run loses only the
 tasks in flight.
+
+With `collect.tasks_per_worker` > 1 the tasks are trained in fixed groups (0..n-1, n..2n-1, ...)
+as one batched SAC, whose result for a task depends on the whole group. So a file is valid only
+if it was made in its own group, and a missing or broken file is made again by rerunning its
+whole group: one content per folder and file name, however the run was interrupted.
 """
 
 from __future__ import annotations
@@ -17,7 +22,8 @@ import torch
 from mtbrl.algos.online import ReplayBuffer, rollout, run_sac
 from mtbrl.algos.sac import SAC
 from mtbrl.config import CollectConfig, ExperimentConfig, stable_hash, to_dict
-from mtbrl.data import is_valid_task_batch, read_metadata, write_task_batch
+from mtbrl.data import read_metadata, write_task_batch
+from mtbrl.data.io import task_batch_problem
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import ensure_ray, seed_everything, set_torch_threads
@@ -95,7 +101,35 @@ def collection_dir(root: str | Path, cfg: ExperimentConfig) -> Path:
 
 def train_tasks(cfg: ExperimentConfig) -> list:
     tasks = task_set(cfg.distribution, "train")
-    return tasks[: cfg.n_train_tasks] if cfg.n_train_tasks else tasks
+    return tasks[: cfg.n_train_tasks] if cfg.n_train_tasks is not None else tasks
+
+
+def task_groups(n_tasks: int, tasks_per_worker: int) -> list[list[int]]:
+    """The fixed groups of task indices trained together as one batched SAC."""
+    size = max(1, tasks_per_worker)
+    return [list(range(g, min(g + size, n_tasks))) for g in range(0, n_tasks, size)]
+
+
+def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
+                 group: list[int]) -> str | None:
+    """Why `task_file(out_dir, index)` is not task `index`'s batch of this collection (one line),
+    or None: it must read, be that task's, and, when the collector made it, come from the same
+    collector settings, seed and group."""
+    path = task_file(out_dir, index)
+    problem = task_batch_problem(path, cfg.distribution, index, task)
+    if problem is not None:
+        return problem
+    meta = read_metadata(path)
+    collector = meta.get("collector")
+    if collector is None:  # imported (Minari): its task has been checked, its origin is its own
+        return None
+    made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with")}
+    if made != to_dict(cfg.collect) or meta.get("seed") != task_seed(cfg.data_seed, index):
+        return f"{path}: collected with other settings or another seed than this folder's"
+    if list(collector.get("batched_with") or [index]) != group:
+        return (f"{path}: collected in the group of tasks {collector.get('batched_with')}, "
+                f"not {group} (a batched SAC's result depends on its whole group)")
+    return None
 
 
 def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | None = None,
@@ -105,21 +139,26 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
     out_dir = Path(out_dir)
     tasks = train_tasks(cfg)
     summaries: dict[int, dict] = {}
-    todo = []
-    for i, task in enumerate(tasks):
-        path = task_file(out_dir, i)
-        if is_valid_task_batch(path, cfg.distribution):
-            meta = read_metadata(path)
+    groups, replaced = [], []
+    for group in task_groups(len(tasks), cfg.collect.tasks_per_worker):
+        found = {i: file_problem(cfg, out_dir, i, tasks[i], group) for i in group}
+        if any(found.values()):
+            groups.append(group)
+            again = f" (its group of tasks {group} is collected again)" if len(group) > 1 else ""
+            replaced += [f"replacing {p}{again}" for i, p in found.items()
+                         if p and task_file(out_dir, i).exists()]
+            continue
+        for i in group:
+            meta = read_metadata(task_file(out_dir, i))
             summaries[i] = {"task_index": i, "final_return": meta.get("final_return"),
                             "episode_returns": meta.get("episode_returns", []),
                             "wall_s": meta.get("wall_s", 0.0), "n_transitions": meta["n_transitions"],
                             "skipped": True}
-        else:
-            todo.append(i)
+    todo = [i for group in groups for i in group]
+    if show and replaced:
+        print("\n".join(replaced), flush=True)
     if todo:
         board = ProgressBoard.remote()
-        size = max(1, cfg.collect.tasks_per_worker)
-        groups = [todo[g:g + size] for g in range(0, len(todo), size)]
         refs = [_collect_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
                                        cfg.collect, [task_seed(cfg.data_seed, i) for i in group],
                                        [str(task_file(out_dir, i)) for i in group], board)

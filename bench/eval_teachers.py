@@ -16,9 +16,9 @@ from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
 from mtbrl.data import read_metadata  # noqa: E402
-from mtbrl.pipeline.collect import collection_dir, task_file, task_seed  # noqa: E402
+from mtbrl.pipeline.collect import collection_dir, task_file  # noqa: E402
 from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
-from mtbrl.pipeline.teachers import component_keys  # noqa: E402
+from mtbrl.pipeline.teachers import teacher_keys  # noqa: E402
 
 
 def run(env, policy, episodes: int, seed: int) -> tuple[float, float]:
@@ -50,11 +50,10 @@ def main() -> None:
     print("| task | g | random return (|v-g|) | zero action | SAC data, final | BCQ teacher |")
     print("|---|---|---|---|---|---|")
     rows = []
+    keys = teacher_keys(cfg, data)  # the teachers' keys depend on their batched groups
     for i, g in enumerate(task_set("HalfCheetahVel", "train")[: cfg.n_train_tasks or None]):
         meta = read_metadata(task_file(data, i))
-        key = component_keys(cfg.teachers, meta["content_sha256"], task_seed(cfg.data_seed, i),
-                             "HalfCheetahVel")["bcq"]
-        teacher = load_bcq(store, key, cfg)
+        teacher = load_bcq(store, keys[i]["bcq"], cfg)
         env = make_env("HalfCheetahVel", task=g)
         env.action_space.seed(i)
         r = run(env, lambda o: env.action_space.sample(), args.episodes, 100)

@@ -4,6 +4,11 @@ next-state ensemble, one Ray remote task per training task.
 Each component is an artifact keyed by (task batch fingerprint, its own config, seed): a second
 run with the same inputs trains nothing, a changed config retrains only that component, and a
 restarted task continues from the checkpoint its component wrote last.
+
+With `teachers.tasks_per_worker` > 1 the BCQ teachers of a fixed group of tasks (0..n-1,
+n..2n-1, ...) are one batched model sharing one random stream, so a teacher depends on its whole
+group: the group is part of its key, and a missing teacher is made by training its whole group
+again (never alone, which would store a different model under the same key).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from mtbrl.config import ExperimentConfig, TeachersConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
-from mtbrl.pipeline.collect import task_file, task_seed, train_tasks
+from mtbrl.pipeline.collect import task_file, task_groups, task_seed, train_tasks
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, rng_state, seed_everything, set_rng_state,
                                     set_torch_threads)
@@ -79,13 +84,36 @@ def run_resumable(trainer, total: int, checkpoint: Path, every: int, generator: 
     return {"resumed_from_step": resumed, "history": history, "extra": extra}
 
 
-def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distribution: str) -> dict:
-    """One artifact key per component; the next-state ensemble only where dynamics differ."""
+def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distribution: str,
+                   group: list[tuple[str, int]] | None = None) -> dict:
+    """One artifact key per component; the next-state ensemble only where dynamics differ.
+    `group`: (fingerprint, seed) of every task whose BCQ teacher is trained in one batched model
+    with this one (itself included); a group of one leaves the key as a lone teacher's."""
     keys = {name: artifact_key(component=name, data=fingerprint, seed=seed,
                                config=to_dict(getattr(cfg, name)))
             for name in COMPONENTS}
+    if group is not None and len(group) > 1:
+        keys["bcq"] = artifact_key(component="bcq", data=fingerprint, seed=seed,
+                                   config=to_dict(cfg.bcq), batched_with=[list(g) for g in group])
     if get_distribution(distribution).differs_in != "dynamics":
         keys.pop("next_state_ensemble")
+    return keys
+
+
+def group_keys(cfg: TeachersConfig, fingerprints: list[str], seeds: list[int],
+               distribution: str) -> list[dict]:
+    """The component keys of every task of one batched group, in order."""
+    group = list(zip(fingerprints, seeds))
+    return [component_keys(cfg, fp, seed, distribution, group) for fp, seed in group]
+
+
+def teacher_keys(cfg: ExperimentConfig, data_dir: str | Path) -> list[dict]:
+    """The component keys of every training task of `cfg`, collected into `data_dir`."""
+    keys: list[dict] = []
+    for group in task_groups(len(train_tasks(cfg)), cfg.teachers.tasks_per_worker):
+        keys += group_keys(cfg.teachers,
+                           [read_metadata(task_file(data_dir, i))["content_sha256"] for i in group],
+                           [task_seed(cfg.data_seed, i) for i in group], cfg.distribution)
     return keys
 
 
@@ -109,18 +137,20 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
                    data_paths: list[str | Path], cfg: TeachersConfig, seeds: list[int],
                    root: str | Path, evaluate: bool = False, horizon: int | None = None,
                    report=None) -> list[dict]:
-    """Every component of each task: the missing BCQ teachers of the group trained together as
-    one batched model, the ensembles one task after the other."""
+    """Every component of each task: the BCQ teachers of the group trained together as one
+    batched model (all of them when one is missing: see the module's docstring), the ensembles
+    one task after the other."""
     store = ArtifactStore(root)
     spec = get_distribution(distribution)
     batches = [TaskBatch.load(p, distribution) for p in data_paths]
-    keys = [component_keys(cfg, b.fingerprint, s, distribution) for b, s in zip(batches, seeds)]
+    keys = group_keys(cfg, [b.fingerprint for b in batches], seeds, distribution)
     summaries = [{"task_index": i, "keys": k, "trained": [], "cached": [], "resumed_from_step": {},
                   "wall_s": {}} for i, k in zip(task_indices, keys)]
     progress = _Progress(report)
-    missing = [m for m, k in enumerate(keys) if not store.exists("bcq", k["bcq"])]
+    absent = [m for m, k in enumerate(keys) if not store.exists("bcq", k["bcq"])]
+    missing = list(range(len(keys))) if absent else []  # the whole group, or nothing
     for m, k in enumerate(keys):
-        if m not in missing:
+        if m not in absent:
             summaries[m]["cached"].append("bcq")
             summaries[m]["wall_s"]["bcq"] = store.meta("bcq", k["bcq"]).get("wall_s", 0.0)
     if missing:
@@ -137,6 +167,8 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
                                progress.stage(len(missing)), on_step)
         wall = (time.time() - start) / len(missing)
         for j, m in enumerate(missing):
+            if m not in absent:  # the same model as the stored one: keep that
+                continue
             best = result["extra"].get("best_state", {}).get(j)
             _save(store, "bcq", keys[m]["bcq"], best or agent.member_state(j), cfg, distribution,
                   task_indices[m], tasks[m], seeds[m], batches[m], result, wall,
@@ -245,19 +277,20 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
         teachers.next_state_ensemble.steps
         if get_distribution(cfg.distribution).differs_in == "dynamics" else 0)
     store = ArtifactStore(root)
-    cached, todo = {}, []
-    for i, task in enumerate(tasks):
-        keys = component_keys(teachers, read_metadata(task_file(data_dir, i))["content_sha256"],
-                              task_seed(cfg.data_seed, i), cfg.distribution)
-        if not evaluate and all(store.exists(name, key) for name, key in keys.items()):
+    all_keys = teacher_keys(cfg, data_dir)
+    cached, groups = {}, []
+    for group in task_groups(len(tasks), teachers.tasks_per_worker):
+        if evaluate or not all(store.exists(name, key) for i in group
+                               for name, key in all_keys[i].items()):
+            groups.append(group)
+            continue
+        for i in group:
+            keys = all_keys[i]
             cached[i] = {"task_index": i, "keys": keys, "trained": [], "cached": list(keys),
                          "resumed_from_step": {},
                          "wall_s": {n: store.meta(n, k).get("wall_s", 0.0) for n, k in keys.items()}}
-        else:
-            todo.append(i)
+    todo = [i for group in groups for i in group]
     board = ProgressBoard.remote() if todo else None
-    size = max(1, teachers.tasks_per_worker)
-    groups = [todo[g:g + size] for g in range(0, len(todo), size)]
     refs = [_teachers_remote.remote(cfg.distribution, group, [tasks[i] for i in group],
                                     [str(task_file(data_dir, i)) for i in group], teachers,
                                     [task_seed(cfg.data_seed, i) for i in group],

@@ -10,10 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from mtbrl.config import PRESETS, ExperimentConfig, load_preset, stable_hash, to_dict
-from mtbrl.fileio import write_atomic_text
+from mtbrl.config import PRESETS, ExperimentConfig, load_preset, read_yaml, stable_hash, to_dict
+from mtbrl.fileio import exclusive_lock, write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
@@ -42,6 +40,13 @@ class SweepSpec:
     @property
     def runs_in_process(self) -> bool:
         return self.workers_per_trial == 1 if self.in_process is None else self.in_process
+
+    @property
+    def n_trials(self) -> int:
+        """How many trials Tune runs: every grid point of every (distribution, seed, data seed),
+        num_samples times (each drawing the sampled entries afresh)."""
+        return (len(self.distributions) * len(self.seeds) * len(self.data_seeds)
+                * len(self.points()) * self.num_samples)
 
     def base_config(self, distribution: str, seed: int = 0, data_seed: int = 0) -> ExperimentConfig:
         cfg = load_preset(self.preset, distribution, seed=seed, data_seed=data_seed)
@@ -93,12 +98,7 @@ TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions"
 def load_sweep(path: str | Path) -> SweepSpec:
     """Parse and validate a sweep file; every mistake is one ConfigError naming file and key."""
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"{path}: sweep file does not exist")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    raw = read_yaml(path, "sweep") or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: a sweep file is a mapping of keys, got {type(raw).__name__}")
     for key in raw:
@@ -120,6 +120,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
                      workers_per_trial=_typed(raw, "workers_per_trial", int, 1, where),
                      in_process=_typed(raw, "in_process", bool, None, where),
                      description=_typed(raw, "description", str, "", where))
+    name = spec.experiment
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
+        raise ConfigError(f"{where}: 'experiment' must be one folder name (no '/', not '..'): "
+                          f"it names results/<experiment> inside --root; got '{name}'")
+    for key in ("num_samples", "max_concurrent_trials", "workers_per_trial"):
+        if getattr(spec, key) is not None and getattr(spec, key) < 1:
+            raise ConfigError(f"{where}: '{key}' must be an integer >= 1, got {getattr(spec, key)}")
     if spec.preset not in PRESETS:
         raise ConfigError(f"{where}: preset must be one of {list(PRESETS)}, got '{spec.preset}'")
     if spec.kind not in KINDS:
@@ -158,6 +165,13 @@ def _check_domain(value: Any, where: str) -> None:
             name in ("uniform", "loguniform") and len(values) != 2):
         raise ConfigError(f"{where}.{name} needs a list"
                           + (" [low, high]" if name in ("uniform", "loguniform") else " of values"))
+    if name in ("uniform", "loguniform"):
+        low, high = values
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        if not numbers or not low < high or (name == "loguniform" and low <= 0):
+            raise ConfigError(f"{where}.{name} needs numbers [low, high] with "
+                              f"{'0 < low' if name == 'loguniform' else 'low'} < high, "
+                              f"got {values!r}")
 
 
 def _typed(raw: dict, key: str, tp: type, default: Any, where: str) -> Any:
@@ -207,9 +221,13 @@ def results_dir(root: Path, experiment: str) -> Path:
     return root / "results" / experiment
 
 
+LOCK_FILE = ".driver.lock"  # held (flock) by the one live driver of results/<experiment>
+
+
 def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,
               storage: str | None = None, show: bool = True) -> Path:
-    """Run (or resume) the sweep of `path`; returns the results folder."""
+    """Run (or resume) the sweep of `path`; returns the results folder. One live driver per
+    experiment: a second one on the same results folder is refused before it writes anything."""
     from mtbrl.pipeline.runtime import ensure_ray
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.tune_job import launch
@@ -220,14 +238,15 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     storage = storage or str(root / "runs" / "tune")
     if "://" not in storage and not os.path.isabs(storage):
         raise ConfigError(f"--storage must be an absolute path or a URI, got '{storage}'")
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic_text(out / "sweep.json", json.dumps(
-        {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
-         "experiment": spec.experiment}, indent=1))
-    ensure_ray(address)
-    for cfg in stage01_configs(spec):
-        ensure_stages(cfg, root, show=show)
-    launch(spec, root, storage, out, resume=resume, show=show)
+    with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
+        write_atomic_text(out / "sweep.json", json.dumps(
+            {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
+             "experiment": spec.experiment, "trials": spec.n_trials},
+            indent=1))
+        ensure_ray(address)
+        for cfg in stage01_configs(spec):
+            ensure_stages(cfg, root, show=show)
+        launch(spec, root, storage, out, resume=resume, show=show)
     return out
 
 

@@ -249,9 +249,33 @@ def _fit_trainer(cfg: ExperimentConfig, run_dir: Path, config: dict) -> None:
                                      resources_per_worker={"CPU": s2.cpus_per_worker}),
         run_config=RunConfig(name="train", storage_path=str(run_dir),
                              checkpoint_config=CheckpointConfig(num_to_keep=2)))
-    result = trainer.fit()
+    result = _fit_interruptibly(trainer)
     if result.error is not None:
         raise result.error
+
+
+def _fit_interruptibly(trainer):
+    """`trainer.fit()`, run in a helper thread when called on the main thread: there Ray Train
+    installs its own SIGINT handler, whose Ctrl-C ends the process with status 1 and no message;
+    this way Ctrl-C reaches the caller as KeyboardInterrupt (the CLI's exit 130 and how to
+    resume), and the job's actors end with the driver. Every epoch is checkpointed already."""
+    if threading.current_thread() is not threading.main_thread():
+        return trainer.fit()
+    box: dict = {}
+
+    def fit() -> None:
+        try:
+            box["result"] = trainer.fit()
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the main thread below
+            box["error"] = exc
+
+    thread = threading.Thread(target=fit, name="train-fit", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(0.5)
+    if "error" in box:
+        raise box["error"]
+    return box["result"]
 
 
 class _Watcher:

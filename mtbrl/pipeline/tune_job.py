@@ -18,6 +18,7 @@ import pyarrow as pa
 from ray import tune
 
 from mtbrl.config import ExperimentConfig, load_preset, stable_hash, to_dict
+from mtbrl.errors import Interrupted, TrainingError
 from mtbrl.pipeline import results
 
 TRIAL_STARTS = "trial_starts.log"
@@ -234,7 +235,7 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
     per_trial = 1 if in_process else workers
     limit = spec.max_concurrent_trials or max(1, int(ray.cluster_resources().get("CPU", 1) // per_trial))
     restoring = resume and tune.Tuner.can_restore(path)
-    n_trials = len(spec.trial_configs())
+    n_trials = spec.n_trials
     # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if restoring:
@@ -261,7 +262,13 @@ def launch(spec, root: Path, storage: str, out: Path, resume: bool = False, show
               + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
     errors = [r for r in grid if r.error is not None]
+    if grid.num_terminated + grid.num_errors < n_trials:  # Tune returns after Ctrl-C, too
+        raise Interrupted(f"sweep {spec.experiment}: {grid.num_terminated} of {n_trials} trials "
+                          f"finished, {grid.num_errors} failed")
     if show:
         print(f"sweep {spec.experiment}: {len(grid) - len(errors)} trials finished, "
               f"{len(errors)} failed; results in {out}")
+    if errors:
+        raise TrainingError(f"sweep {spec.experiment}: {len(errors)} of {n_trials} trials failed; "
+                            f"`mtbrl status {out}` names each error")
     return grid

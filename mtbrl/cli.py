@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import shlex
 import sys
 from pathlib import Path
 
-from mtbrl.errors import MtbrlError
+from mtbrl.errors import Interrupted, MtbrlError, one_line, root_cause
 
 DEFAULT_ROOT = "."
 
@@ -33,10 +35,15 @@ def parse_override(text: str):
 
     from mtbrl.errors import ConfigError
 
+    from mtbrl.config import yaml_error
+
     if "=" not in text:
         raise ConfigError(f"--set expects key=value (e.g. distill.margin=4.0), got '{text}'")
     key, value = text.split("=", 1)
-    return key.strip(), yaml.safe_load(value)
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise yaml_error(f"--set {key.strip()}", exc) from None
 
 
 def cmd_envs(args) -> None:
@@ -149,7 +156,14 @@ def cmd_evaluate(args) -> None:
     from mtbrl.pipeline.stage2 import evaluate_policy
     from mtbrl.pipeline.train_job import load_policy
 
+    from mtbrl.errors import ArtifactError
+    from mtbrl.pipeline.train_job import POLICY_FILE
+
     run_dir = Path(args.run_dir)
+    missing = [name for name in ("config.yaml", POLICY_FILE) if not (run_dir / name).is_file()]
+    if missing:
+        raise ArtifactError(f"{run_dir}: not a finished run folder (no {' or '.join(missing)}); "
+                            "give one of runs/<distribution>/<run> that `mtbrl distill` finished")
     cfg = load_yaml(run_dir / "config.yaml")
     if args.split:
         cfg = cfg.replace({"evaluation.split": args.split})
@@ -268,17 +282,83 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def resume_hint(args, argv: list[str]) -> str:
+    """What to type to continue after an interrupt: every command resumes where it stopped."""
+    if args.command == "sweep":
+        again = ["mtbrl", "sweep", args.file, "--root", str(_root(args)), "--resume"]
+        return "continue the sweep with: " + shlex.join(again)
+    if args.command == "resume":
+        return "continue the sweep with: " + shlex.join(["mtbrl", "resume", args.dir])
+    again = "mtbrl " + shlex.join(argv)
+    if args.command in ("collect", "teachers", "distill", "transfer", "quickstart"):
+        return f"rerun `{again}` to continue from what was finished and checkpointed"
+    return f"nothing was left half-written; rerun `{again}`"
+
+
+class _HideTuneRestoreHints(logging.Filter):
+    """Tune's messages on Ctrl-C and on restore name its own Python API (Tuner.restore) or
+    list unreported trials as errors; the CLI says how to continue instead."""
+
+    HIDDEN = ("Resume experiment with", "Trials did not complete", "Stop signal received",
+              "Failed to fetch metrics")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        return not any(h in message for h in self.HIDDEN)
+
+
+class _HideStaleCheckpointError(logging.Filter):
+    """After a driver was killed, Tune's restored state still lists the checkpoint it had just
+    deleted (num_to_keep) but not yet recorded; deleting it again on the first new checkpoint
+    raises FileNotFoundError, which Tune logs as an ERROR traceback and then carries on with the
+    trial (the newer checkpoints are intact). That one harmless record is dropped."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        stale = (isinstance(exc, FileNotFoundError) and "Path not found" in str(exc)
+                 and "checkpoint_" in str(exc))
+        return not (stale and str(record.msg).startswith("Trial %s: Error handling checkpoint"))
+
+
+def _quiet_tune() -> None:
+    for name in ("ray.tune.tune", "ray.tune.analysis.experiment_analysis"):
+        logging.getLogger(name).addFilter(_HideTuneRestoreHints())
+    logging.getLogger("ray.tune.execution.tune_controller").addFilter(_HideStaleCheckpointError())
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    _quiet_tune()
     try:
         args.func(args)
-    except MtbrlError as exc:
-        print(f"mtbrl: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
-        print("mtbrl: interrupted; rerun the same command to continue", file=sys.stderr)
+        print(f"mtbrl: interrupted; {resume_hint(args, argv)}", file=sys.stderr)
         return 130
+    except Interrupted as exc:
+        print(f"mtbrl: interrupted ({one_line(exc)}); {resume_hint(args, argv)}", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - bad input and storage failures: one line
+        message = _user_error(exc)
+        if message is None:
+            raise
+        print(f"mtbrl: error: {message}", file=sys.stderr)
+        return 2
     return 0
+
+
+def _user_error(exc: BaseException) -> str | None:
+    """One line for an error of the input or the environment (also when raised inside a Ray
+    task or trial); None for anything else, a bug, whose traceback the user should see."""
+    from mtbrl.fileio import STORAGE_ERRNOS
+
+    root = root_cause(exc)
+    if isinstance(root, MtbrlError):
+        return one_line(root)
+    if isinstance(root, OSError) and root.errno in STORAGE_ERRNOS:
+        where = f"{root.filename}: " if root.filename else ""
+        return f"{where}{root.strerror or root}"
+    return None
 
 
 if __name__ == "__main__":

@@ -24,9 +24,10 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_plot(args) -> None:
     """With --figure, errors (e.g. MissingRunsError) propagate: `mtbrl.cli.main` prints them as
-    one line and exits 2. Without, one line per figure: its path, or why it was skipped."""
+    one line and exits 2. Without, one line per figure: its path, or why it was skipped; when
+    every figure was skipped that is an error too (nothing drawn is not a success)."""
     from mtbrl.analysis.figures import FIGURES, make_figures, plot_figure, runtime
-    from mtbrl.errors import ConfigError
+    from mtbrl.errors import ConfigError, DataError
 
     if args.figure and args.figure not in FIGURES:
         raise ConfigError(f"--figure must be one of {', '.join(FIGURES)}, got '{args.figure}'")
@@ -41,3 +42,6 @@ def cmd_plot(args) -> None:
         for name in FIGURES:
             print(f"{name}: {made[name]}" if name in made
                   else f"{name}: skipped: {made.skipped[name]}")
+        if not any(name != "runtime" for name in made):  # Table 10 alone is no figure
+            raise DataError(f"{args.results_dir}: no figure could be drawn from these results "
+                            "(why each was skipped is above)")

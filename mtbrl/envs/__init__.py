@@ -7,6 +7,7 @@ horizon override and seeding. Tasks are in the JSON form of ``assets/mbml_tasks.
 from __future__ import annotations
 
 import numbers
+import warnings
 from typing import Any
 
 import gymnasium
@@ -28,6 +29,26 @@ def _register() -> None:
             gymnasium.register(id=spec.env_id, entry_point=spec.entry_point, max_episode_steps=spec.horizon)
 
 
+class MujocoWarning(RuntimeWarning):
+    """A warning of the MuJoCo engine (e.g. a deprecated attribute in a model file)."""
+
+
+def _mujoco_warning(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message}", MujocoWarning, stacklevel=2)
+
+
+def _route_mujoco_warnings() -> None:
+    """MuJoCo's default warning handler appends every warning to MUJOCO_LOG.TXT in the working
+    directory (gymnasium's half_cheetah.xml alone triggers one per env). Send them to Python's
+    `warnings` instead (shown once, filterable), unless the program installed its own handler."""
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - mujoco is a dependency
+        return
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
 def make_env(name: str, task: Any = None, horizon: int | None = None, seed: int | None = None,
              **env_kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make`` of distribution ``name`` on ``task`` (None: the first training task; WalkerParam:
@@ -45,3 +66,4 @@ def make_env(name: str, task: Any = None, horizon: int | None = None, seed: int 
 
 
 _register()
+_route_mujoco_warnings()

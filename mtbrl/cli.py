@@ -33,9 +33,8 @@ def _stage_config(args):
 def parse_override(text: str):
     import yaml
 
-    from mtbrl.errors import ConfigError
-
     from mtbrl.config import yaml_error
+    from mtbrl.errors import ConfigError
 
     if "=" not in text:
         raise ConfigError(f"--set expects key=value (e.g. distill.margin=4.0), got '{text}'")
@@ -152,12 +151,10 @@ def cmd_evaluate(args) -> None:
 
     from mtbrl.algos.evaluate import PriorMeanPolicy
     from mtbrl.config import load_yaml
+    from mtbrl.errors import ArtifactError
     from mtbrl.pipeline.runtime import ensure_ray
     from mtbrl.pipeline.stage2 import evaluate_policy
-    from mtbrl.pipeline.train_job import load_policy
-
-    from mtbrl.errors import ArtifactError
-    from mtbrl.pipeline.train_job import POLICY_FILE
+    from mtbrl.pipeline.train_job import POLICY_FILE, load_policy
 
     run_dir = Path(args.run_dir)
     missing = [name for name in ("config.yaml", POLICY_FILE) if not (run_dir / name).is_file()]
@@ -286,9 +283,12 @@ def resume_hint(args, argv: list[str]) -> str:
     """What to type to continue after an interrupt: every command resumes where it stopped."""
     if args.command == "sweep":
         again = ["mtbrl", "sweep", args.file, "--root", str(_root(args)), "--resume"]
+        again += [x for opt in ("address", "storage") if getattr(args, opt)
+                  for x in (f"--{opt}", getattr(args, opt))]
         return "continue the sweep with: " + shlex.join(again)
     if args.command == "resume":
-        return "continue the sweep with: " + shlex.join(["mtbrl", "resume", args.dir])
+        again = ["mtbrl", "resume", args.dir] + (["--address", args.address] if args.address else [])
+        return "continue the sweep with: " + shlex.join(again)
     again = "mtbrl " + shlex.join(argv)
     if args.command in ("collect", "teachers", "distill", "transfer", "quickstart"):
         return f"rerun `{again}` to continue from what was finished and checkpointed"

@@ -163,7 +163,8 @@ def test_plot_command(tmp_path, capsys):
     write_table(results / "metrics.parquet", to_table(hand_dicts(("full", "contextual_bcq"))))
     with pytest.raises(MissingRunsError, match="method pearl"):  # main() prints it, exits 2
         plot([str(results), "--figure", "main_comparison"])
-    plot([str(results)])
+    with pytest.raises(DataError, match="no figure could be drawn"):  # nothing drawn: exit 2
+        plot([str(results)])
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 7 and all(": skipped: " in line for line in lines)
     assert lines[-1].startswith("runtime: skipped: ") and "trials.parquet" in lines[-1]

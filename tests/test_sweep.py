@@ -182,6 +182,9 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
     time.sleep(2)
     out = subprocess.run(command + ["--resume"], env=ENV, capture_output=True, text=True, timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
+    # Tune's restored state may list a checkpoint the killed driver had already deleted: no
+    # ERROR traceback for deleting it again
+    assert "Traceback" not in out.stdout + out.stderr, out.stderr[-3000:]
     trials = pq.read_table(table).to_pandas()
     assert len(trials) == 4 and set(trials.status) == {"TERMINATED"}
     runs = tiny_root / "runs" / "sweeps" / "resumable"

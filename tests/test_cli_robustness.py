@@ -315,8 +315,6 @@ def test_a_teacher_retrained_after_a_crash_is_the_batched_one(batched, tmp_path)
 
     first = train()
     key = first[1]["keys"]["bcq"]
-    lone = component_keys(cfg.teachers, sha(paths[1]), seeds[1], cfg.distribution)["bcq"]
-    assert key != lone, "a batched teacher's key names its group"
     store = ArtifactStore(tmp_path)
     before, _ = store.load("bcq", key)
     shutil.rmtree(store.dir("bcq", key))  # lost in a crash
@@ -326,6 +324,8 @@ def test_a_teacher_retrained_after_a_crash_is_the_batched_one(batched, tmp_path)
     for name in ("actor", "critic", "vae"):
         for k in before[name]:
             torch.testing.assert_close(after[name][k], before[name][k], rtol=0, atol=0)
+    lone = component_keys(cfg.teachers, sha(paths[1]), seeds[1], cfg.distribution)["bcq"]
+    assert key != lone, "a batched teacher's key names its group, not only its own data"
 
 
 # --- item 7: file modes -------------------------------------------------------------------

@@ -121,7 +121,7 @@ def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
         return problem
     meta = read_metadata(path)
     collector = meta.get("collector")
-    if collector is None:  # imported (Minari): its task has been checked, its origin is its own
+    if collector is None or meta.get("source"):  # imported (Minari) on purpose: task checked
         return None
     made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with")}
     if made != to_dict(cfg.collect) or meta.get("seed") != task_seed(cfg.data_seed, index):

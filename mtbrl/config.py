@@ -22,6 +22,7 @@ from typing import Any, Literal, get_args, get_origin
 import yaml
 
 from mtbrl.errors import ConfigError
+from mtbrl.ranges import RANGES, Range, check_ranges, numeric_settings, range_of  # noqa: F401
 
 PRESETS = ("tiny", "quickstart", "paper")
 DISTILL_METHODS = ("full", "no_relabelling", "no_triplet", "neither")
@@ -39,6 +40,7 @@ class EnvConfig:
     """
 
     contact_forces: Literal["zero", "live"] = "zero"
+TRANSFER_METHODS = ("mbml_init", "sac_scratch", "sac_variant")  # algos/transfer.py implements them
 
 
 @dataclass(frozen=True)
@@ -328,12 +330,45 @@ def _set_dotted(data: dict, key: str, value: Any, where: str) -> None:
     node = data
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
-        if not isinstance(node.get(part), dict):
-            raise ConfigError(f"{where}: unknown key '{'.'.join(parts[:i + 1])}'")
+        if part in node and not isinstance(node[part], dict):
+            raise ConfigError(f"{where}: unknown key '{key}': '{'.'.join(parts[:i + 1])}' is a "
+                              "setting, not a section")
+        if part not in node:
+            _unknown(node, parts[:i + 1], where)
         node = node[part]
     if parts[-1] not in node:
-        raise ConfigError(f"{where}: unknown key '{key}'")
+        _unknown(node, parts, where)
     node[parts[-1]] = value
+
+
+def _unknown(node: dict, parts: list[str], where: str) -> None:
+    valid = ", ".join(sorted(f"{k}.*" if isinstance(v, dict) else k for k, v in node.items()))
+    section = ".".join(parts[:-1])
+    raise ConfigError(f"{where}: unknown key '{'.'.join(parts)}'; "
+                      f"{f'{section} has' if section else 'expected one of'}: {valid}")
+
+
+def yaml_error(where: str | Path, exc: yaml.YAMLError) -> ConfigError:
+    """A YAML syntax error as one line: the file, the line and column, what the parser saw."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = getattr(exc, "problem", None) or exc.__class__.__name__
+    return ConfigError(f"{where}: not valid YAML{at}: {problem}")
+
+
+def read_yaml(path: str | Path, what: str = "config") -> Any:
+    """The parsed content of a YAML file; a missing file or a syntax error is one ConfigError."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {what} file does not exist") from None
+    except (IsADirectoryError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable {what} file ({exc.__class__.__name__})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise yaml_error(path, exc) from None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -380,11 +415,24 @@ def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
 
 def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     """Cross-field checks that the types alone cannot express."""
-    from mtbrl.envs import get_distribution
+    from mtbrl.envs import get_distribution, task_set
 
     spec = get_distribution(cfg.distribution)
     if cfg.method not in METHODS:
         raise ConfigError(f"{where}: method must be one of {list(METHODS)}, got '{cfg.method}'")
+    check_ranges(cfg, where)
+    n_train = len(task_set(cfg.distribution, "train"))
+    if cfg.n_train_tasks is not None and cfg.n_train_tasks > n_train:
+        raise ConfigError(f"{where}: n_train_tasks must be in 1..{n_train} ({cfg.distribution} "
+                          f"has {n_train} training tasks), got {cfg.n_train_tasks}")
+    n_used = cfg.n_train_tasks or n_train
+    if cfg.stage2.single_task_index >= n_used:
+        raise ConfigError(f"{where}: stage2.single_task_index must be in 0..{n_used - 1} (the "
+                          f"training tasks), got {cfg.stage2.single_task_index}")
+    unknown = [m for m in cfg.transfer.methods if m not in TRANSFER_METHODS]
+    if unknown or not cfg.transfer.methods:
+        raise ConfigError(f"{where}: transfer.methods must be a non-empty list of "
+                          f"{list(TRANSFER_METHODS)}, got {list(cfg.transfer.methods)}")
     if cfg.distill.next_state_threshold is not None and spec.differs_in != "dynamics":
         raise ConfigError(
             f"{where}: distill.next_state_threshold is set but {cfg.distribution}'s tasks differ "
@@ -412,9 +460,6 @@ def dump_yaml(cfg: ExperimentConfig) -> str:
 def load_yaml(path: str | Path) -> ExperimentConfig:
     """Read a full experiment config written by `dump_yaml` (or by hand)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    data = read_yaml(path, "config")
     return validate(from_dict(ExperimentConfig, data, str(path)), str(path))
 

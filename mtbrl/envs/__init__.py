@@ -9,6 +9,7 @@ the ``contact_forces`` option and seeding. Tasks are in the JSON form of ``asset
 from __future__ import annotations
 
 import numbers
+import warnings
 from typing import Any
 
 import gymnasium
@@ -30,6 +31,26 @@ def _register() -> None:
     for spec in DISTRIBUTIONS.values():
         if spec.env_id not in gymnasium.registry:
             gymnasium.register(id=spec.env_id, entry_point=spec.entry_point, max_episode_steps=spec.horizon)
+
+
+class MujocoWarning(RuntimeWarning):
+    """A warning of the MuJoCo engine (e.g. a deprecated attribute in a model file)."""
+
+
+def _mujoco_warning(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message}", MujocoWarning, stacklevel=2)
+
+
+def _route_mujoco_warnings() -> None:
+    """MuJoCo's default warning handler appends every warning to MUJOCO_LOG.TXT in the working
+    directory (gymnasium's half_cheetah.xml alone triggers one per env). Send them to Python's
+    `warnings` instead (shown once, filterable), unless the program installed its own handler."""
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - mujoco is a dependency
+        return
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 def make_env(name: str, task: Any = None, horizon: int | None = None, seed: int | None = None,
@@ -66,3 +87,4 @@ def action_metadata(name: str) -> dict:
 
 
 _register()
+_route_mujoco_warnings()

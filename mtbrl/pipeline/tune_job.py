@@ -21,6 +21,7 @@ import pyarrow as pa
 from ray import tune
 
 from mtbrl.data.results import smoothed_last
+from mtbrl.errors import Interrupted
 from mtbrl.pipeline import results
 from mtbrl.pipeline.trials import TRIAL_KEY, Plan, Trial
 
@@ -268,6 +269,7 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
     cpus = ray.cluster_resources().get("CPU", 1)
     limit = spec.max_concurrent_trials or max(1, int(cpus // per_trial))
     restoring = resume and tune.Tuner.can_restore(path)
+    n_trials = len(plan.trials)
     # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
     os.environ.setdefault("TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S", "0")
     if restoring:
@@ -287,8 +289,11 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
     grid = tuner.fit()
     outcome = [(plan.name(r.config)[1], None if r.error is None else error_line(r.error))
                for r in grid]
+    failed = sum(e is not None for _, e in outcome)
+    if grid.num_terminated + grid.num_errors < n_trials:  # Tune returns after Ctrl-C, too
+        raise Interrupted(f"sweep {plan.experiment}: {grid.num_terminated} of {n_trials} trials "
+                          f"finished, {grid.num_errors} failed")
     if show:
-        failed = sum(e is not None for _, e in outcome)
         print(f"sweep {plan.experiment}: {len(outcome) - failed} trials finished, {failed} failed; "
               f"results in {out}", flush=True)
     return outcome

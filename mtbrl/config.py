@@ -1,7 +1,9 @@
 """Typed configs for every stage, the three presets, YAML in and YAML out.
 
-Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and per-distribution
-`distributions:` overrides); this module only knows the shapes. Unknown keys and wrong types are a
+Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and optional
+per-distribution `distributions:` overrides), over the per-distribution constants of each
+distribution's spec (`mtbrl/envs/spec.py`: Table 9's interactions, the SAC and BCQ lengths, Table 2's
+thresholds); this module only knows the shapes. Unknown keys and wrong types are a
 `ConfigError` naming the file and the dotted key, raised before anything runs.
 """
 
@@ -21,9 +23,24 @@ import yaml
 
 from mtbrl.errors import ConfigError
 from mtbrl.methods import DISTILL_METHODS, METHODS  # noqa: F401  (re-exported)
+from mtbrl.ranges import (RANGES, Range, check_ranges, check_resources,  # noqa: F401
+                          numeric_settings, range_of)
 
 PRESETS = ("tiny", "quickstart", "paper")
-DEVICE = re.compile(r"auto|cpu|cuda(:\d+)?")
+# `init`: "torch" (PyTorch's default) or "rlkit", the official networks' (mtbrl/nets/mlp.py)
+Init = Literal["torch", "rlkit"]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """How every environment of a run is built (`make_env`'s options, SPEC.md "Fidelity").
+
+    contact_forces "zero": cfrc_ext is never computed, as under mujoco-py 2.0 in the official runs
+    (Ant and Humanoid contact costs and contact observations 0); "live": gymnasium v5's.
+    """
+
+    contact_forces: Literal["zero", "live"] = "zero"
+TRANSFER_METHODS = ("mbml_init", "sac_scratch", "sac_variant")  # algos/transfer.py implements them
 
 
 @dataclass(frozen=True)
@@ -89,6 +106,7 @@ class EnsembleConfig:
     lr: float = 3e-4
     batch_size: int = 128
     steps: int = 4_000
+    init: Init = "torch"
 
 
 @dataclass(frozen=True)
@@ -129,6 +147,7 @@ class DistillConfig:
     full_context_size: int = 128  # "no_relabelling" and "neither" (Tables 5, 7)
     precision: Literal["fp32", "bf16"] = "fp32"
     compile: bool = False  # torch.compile the step's networks: faster steps, minutes to compile
+    init: Init = "torch"  # q_phi and the students Q_D, G_D, xi_D
 
 
 @dataclass(frozen=True)
@@ -179,6 +198,12 @@ class EvalConfig:
     horizon: int | None = None
     split: Literal["train", "test", "ood"] = "test"
     max_tasks: int | None = None
+    # The cheaper protocol of the evaluations before the last epoch (every stage2.eval_every
+    # epochs), so that a short run still draws a learning curve; the last epoch always runs the
+    # protocol above, the one the final table reports. None: as the protocol above.
+    intermediate_episodes: int | None = None
+    intermediate_report_from: int | None = None
+    intermediate_max_tasks: int | None = None
 
 
 @dataclass(frozen=True)
@@ -212,6 +237,7 @@ class ExperimentConfig:
     # cuda:N picks GPU N in-process (inside Ray tasks and workers Ray picks). bf16 autocast
     # follows the device; fp32 matmuls run as TF32 on CUDA.
     device: str = "auto"
+    env: EnvConfig = field(default_factory=EnvConfig)
     collect: CollectConfig = field(default_factory=CollectConfig)
     teachers: TeachersConfig = field(default_factory=TeachersConfig)
     distill: DistillConfig = field(default_factory=DistillConfig)
@@ -315,12 +341,45 @@ def _set_dotted(data: dict, key: str, value: Any, where: str) -> None:
     node = data
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
-        if not isinstance(node.get(part), dict):
-            raise ConfigError(f"{where}: unknown key '{'.'.join(parts[:i + 1])}'")
+        if part in node and not isinstance(node[part], dict):
+            raise ConfigError(f"{where}: unknown key '{key}': '{'.'.join(parts[:i + 1])}' is a "
+                              "setting, not a section")
+        if part not in node:
+            _unknown(node, parts[:i + 1], where)
         node = node[part]
     if parts[-1] not in node:
-        raise ConfigError(f"{where}: unknown key '{key}'")
+        _unknown(node, parts, where)
     node[parts[-1]] = value
+
+
+def _unknown(node: dict, parts: list[str], where: str) -> None:
+    valid = ", ".join(sorted(f"{k}.*" if isinstance(v, dict) else k for k, v in node.items()))
+    section = ".".join(parts[:-1])
+    raise ConfigError(f"{where}: unknown key '{'.'.join(parts)}'; "
+                      f"{f'{section} has' if section else 'expected one of'}: {valid}")
+
+
+def yaml_error(where: str | Path, exc: yaml.YAMLError) -> ConfigError:
+    """A YAML syntax error as one line: the file, the line and column, what the parser saw."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = getattr(exc, "problem", None) or exc.__class__.__name__
+    return ConfigError(f"{where}: not valid YAML{at}: {problem}")
+
+
+def read_yaml(path: str | Path, what: str = "config") -> Any:
+    """The parsed content of a YAML file; a missing file or a syntax error is one ConfigError."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {what} file does not exist") from None
+    except (IsADirectoryError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable {what} file ({exc.__class__.__name__})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise yaml_error(path, exc) from None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -337,29 +396,54 @@ def preset_path(preset: str) -> Path:
     return Path(str(resources.files("mtbrl") / "presets" / f"{preset}.yaml"))
 
 
-def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
-    """The preset's defaults merged with its per-distribution overrides, then `top` keys."""
+def distribution_constants(distribution: str) -> dict:
+    """The per-distribution constants of `distribution`'s spec (mtbrl/envs/spec.py, their one
+    place) as the config keys they set: the layer under every preset, which changes only scale."""
     from mtbrl.envs import get_distribution
 
-    get_distribution(distribution)  # unknown names fail here, with the list of known ones
+    spec = get_distribution(distribution)  # unknown names fail here, with the list of known ones
+    return {"collect": {"interactions": spec.interactions, "sac_steps": spec.sac_steps},
+            "teachers": {"bcq": {"steps": spec.bcq_steps}},
+            "distill": {"reward_threshold": spec.reward_threshold,
+                        "next_state_threshold": spec.next_state_threshold}}
+
+
+def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
+    """The distribution's constants, then the preset's defaults and its per-distribution
+    overrides, then `top` keys."""
+    constants = distribution_constants(distribution)
     path = preset_path(preset)
     raw = yaml.safe_load(path.read_text()) or {}
     unknown = set(raw) - {"defaults", "distributions"}
     if unknown:
         raise ConfigError(f"{path.name}: unknown key '{sorted(unknown)[0]}'; "
                           "expected one of: defaults, distributions")
-    data = _merge(raw.get("defaults", {}), (raw.get("distributions") or {}).get(distribution, {}))
+    data = _merge(_merge(constants, raw.get("defaults", {})),
+                  (raw.get("distributions") or {}).get(distribution, {}))
     data = _merge(data, {"distribution": distribution, "preset": preset, **top})
     return validate(from_dict(ExperimentConfig, data, path.name), path.name)
 
 
 def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     """Cross-field checks that the types alone cannot express."""
-    from mtbrl.envs import get_distribution
+    from mtbrl.envs import get_distribution, task_set
 
     spec = get_distribution(cfg.distribution)
     if cfg.method not in METHODS:
         raise ConfigError(f"{where}: method must be one of {list(METHODS)}, got '{cfg.method}'")
+    check_ranges(cfg, where)
+    n_train = len(task_set(cfg.distribution, "train"))
+    if cfg.n_train_tasks is not None and cfg.n_train_tasks > n_train:
+        raise ConfigError(f"{where}: n_train_tasks must be in 1..{n_train} ({cfg.distribution} "
+                          f"has {n_train} training tasks), got {cfg.n_train_tasks}")
+    n_used = cfg.n_train_tasks or n_train
+    if cfg.stage2.single_task_index >= n_used:
+        raise ConfigError(f"{where}: stage2.single_task_index must be in 0..{n_used - 1} (the "
+                          f"training tasks), got {cfg.stage2.single_task_index}")
+    unknown = [m for m in cfg.transfer.methods if m not in TRANSFER_METHODS]
+    if unknown or not cfg.transfer.methods:
+        raise ConfigError(f"{where}: transfer.methods must be a non-empty list of "
+                          f"{list(TRANSFER_METHODS)}, got {list(cfg.transfer.methods)}")
     if cfg.distill.next_state_threshold is not None and spec.differs_in != "dynamics":
         raise ConfigError(
             f"{where}: distill.next_state_threshold is set but {cfg.distribution}'s tasks differ "
@@ -367,26 +451,18 @@ def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     if cfg.collect.interactions > cfg.collect.sac_steps:
         raise ConfigError(f"{where}: collect.interactions ({cfg.collect.interactions}) exceeds "
                           f"collect.sac_steps ({cfg.collect.sac_steps})")
-    if not 1 <= cfg.evaluation.report_from <= cfg.evaluation.episodes:
+    ev = cfg.evaluation
+    if not 1 <= ev.report_from <= ev.episodes:
         raise ConfigError(f"{where}: evaluation.report_from must be in 1..evaluation.episodes")
-    _check_resources(cfg, where)
+    for key in ("intermediate_episodes", "intermediate_max_tasks"):
+        if getattr(ev, key) is not None and getattr(ev, key) < 1:
+            raise ConfigError(f"{where}: evaluation.{key} must be >= 1 or null")
+    episodes = ev.intermediate_episodes or ev.episodes
+    if not 1 <= (ev.intermediate_report_from or min(ev.report_from, episodes)) <= episodes:
+        raise ConfigError(f"{where}: evaluation.intermediate_report_from must be in "
+                          f"1..evaluation.intermediate_episodes ({episodes})")
+    check_resources(cfg, where)
     return cfg
-
-
-def _check_resources(cfg: ExperimentConfig, where: str) -> None:
-    if not DEVICE.fullmatch(cfg.device):
-        raise ConfigError(f"{where}: device must be auto, cpu, cuda or cuda:N, got {cfg.device!r}")
-    gpus = {"collect.num_gpus": cfg.collect.num_gpus, "teachers.num_gpus": cfg.teachers.num_gpus,
-            "stage2.gpus_per_worker": cfg.stage2.gpus_per_worker,
-            "transfer.num_gpus": cfg.transfer.num_gpus}
-    for key, value in gpus.items():
-        if value < 0:
-            raise ConfigError(f"{where}: {key} must be >= 0, got {value}")
-    s2 = cfg.stage2
-    if s2.num_workers > 1 and 0 < s2.gpus_per_worker < 1:
-        raise ConfigError(f"{where}: stage2.gpus_per_worker={s2.gpus_per_worker} with stage2."
-                          f"num_workers={s2.num_workers}: NCCL needs a whole GPU per Train worker "
-                          "(fractions are for one-worker trials sharing a GPU)")
 
 
 def dump_yaml(cfg: ExperimentConfig) -> str:
@@ -396,9 +472,6 @@ def dump_yaml(cfg: ExperimentConfig) -> str:
 def load_yaml(path: str | Path) -> ExperimentConfig:
     """Read a full experiment config written by `dump_yaml` (or by hand)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    data = read_yaml(path, "config")
     return validate(from_dict(ExperimentConfig, data, str(path)), str(path))
 

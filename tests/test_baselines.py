@@ -17,10 +17,12 @@ from mtbrl.config import (BCQConfig, ContextualBCQConfig, DistillConfig, Ensembl
                           PEARLConfig)
 from mtbrl.data import MultiTaskBatch, TaskBatch
 
+from learning import SEED, check
+
 OBS, ACT, K = 4, 2, 3
 
 
-def tiny_batches(n=64, seed=0) -> MultiTaskBatch:
+def tiny_batches(n=64, seed=SEED) -> MultiTaskBatch:
     rng = np.random.default_rng(seed)
     out = []
     for k in range(K):
@@ -45,7 +47,7 @@ class Fixed:
 
 
 def distill(variant="full", **cfg_kw):
-    torch.manual_seed(0)
+    torch.manual_seed(SEED)
     batches = tiny_batches()
     teachers = [BCQ(OBS, ACT, 1.0, BCQConfig(actor_hidden=(16,), critic_hidden=(16,),
                                              vae_hidden=(16,))) for _ in range(K)]
@@ -55,21 +57,23 @@ def distill(variant="full", **cfg_kw):
                         xi_hidden=(32,), batch_size=32, context_size=8, full_context_size=16,
                         nr_contexts=3, reward_threshold=10.0, lr=1e-3, **cfg_kw)
     students = Students(OBS, ACT, 1.0, cfg)
-    return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, seed=0,
+    return MBMLDistill(students, TeacherStack(teachers), batches, cfg, variant, seed=SEED,
                        relabeller=Relabeller(ensembles))
 
 
 def contextual():
     cfg = ContextualBCQConfig(critic_hidden=(32,), vae_hidden=(32,), actor_hidden=(32,),
                               context_size=16)
+    torch.manual_seed(SEED)
     return ContextualBCQ(OBS, ACT, 1.0, BCQConfig(batch_size=32, lr=1e-3), cfg, 3, (16,),
-                         tiny_batches(), seed=0)
+                         tiny_batches(), seed=SEED)
 
 
 def pearl():
+    torch.manual_seed(SEED)
     return BatchPEARL(OBS, ACT, 1.0, PEARLConfig(latent_dim=3, hidden=(32,), context_size=16,
                                                    batch_size=32), (16,), tiny_batches(),
-                      seed=0, lr=1e-3)
+                      seed=SEED, lr=1e-3)
 
 
 METHODS = {"full": lambda: distill("full"), "no_relabelling": lambda: distill("no_relabelling"),
@@ -79,15 +83,16 @@ FALLING = {"full": "loss", "no_relabelling": "q_loss", "no_triplet": "loss", "ne
            "contextual_bcq": "critic_loss", "pearl": "critic_loss"}
 
 
+@pytest.mark.learning
 @pytest.mark.parametrize("method", list(METHODS))
 def test_update_runs_and_loss_falls_on_a_fixed_batch(method):
     fixed = Fixed(METHODS[method]())
     first = fixed.step()
     assert all(np.isfinite(v) for v in first.values())
-    for _ in range(150):
+    for _ in range(300):  # 150 left PEARL's critic at 0.69x its first loss on seed 0: the edge
         last = fixed.step()
     key = FALLING[method]
-    assert last[key] < 0.7 * first[key], (first[key], last[key])
+    check(f"{method} {key} after 300 steps / 0.7 first", last[key], 0.7 * first[key])
 
 
 @pytest.mark.parametrize("method", list(METHODS))
@@ -147,3 +152,30 @@ def test_compile_option_compiles_the_step_networks_in_place_and_no_copy_of_them(
     assert all(m._compiled_call_impl is None for m in plain.students.modules())
     assert all(m._compiled_call_impl is None for m in algo.policy().modules())
     assert list(algo.state_dict()["students"]) == list(plain.state_dict()["students"])
+
+
+def test_full_logs_the_acceptance_of_every_task():
+    """Per step, per task i, the fraction of the other tasks' context transitions that i's ensembles
+    accept (the official num_selected_trans_other_tasks as a fraction), and into the epoch's rows."""
+    import dataclasses
+
+    from mtbrl.algos.distill import ACCEPTED_PER_TASK
+    from mtbrl.pipeline.results import epoch_rows
+
+    algo = distill("full")
+    states = algo.streams.state_dict()
+    nc, d = algo.cfg.context_size, OBS + ACT
+    ctx = algo._gathered_context(nc)[:, 0].reshape(K * nc, -1)  # the context the step will draw
+    obs, act, nxt = ctx[:, :OBS], ctx[:, OBS:d], ctx[:, d + 1:]
+    threshold = algo.relabeller.reward(obs, act)[1].median().item()  # accepts about half
+    algo.cfg = dataclasses.replace(algo.cfg, reward_threshold=threshold)
+    accepted = algo.relabeller(obs, act, nxt, threshold)[2].reshape(K, K, nc)
+    expected = [accepted[i][torch.arange(K) != i].float().mean().item() for i in range(K)]
+    algo.streams.load_state_dict(states)
+    metrics = algo.train_step()
+    got = [metrics[f"{ACCEPTED_PER_TASK}{i}"] for i in range(K)]
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    assert 0 < np.mean(got) < 1
+    np.testing.assert_allclose(np.mean(got), metrics["accepted_frac"], rtol=1e-6)
+    row, = epoch_rows({}, "stage2", {"epoch": 0}, metrics, None)
+    np.testing.assert_allclose(row["accepted_frac_per_task"], got)

@@ -34,7 +34,7 @@ class Perturbation(nn.Module):
     def __init__(self, in_dim: int, act_dim: int, hidden: tuple[int, ...], max_action: float,
                  phi: float, members: int = 1, device: torch.device | str | None = None):
         super().__init__()
-        self.net = EnsembleMLP(members, in_dim + act_dim, hidden, act_dim, device)
+        self.net = EnsembleMLP(members, in_dim + act_dim, hidden, act_dim, device=device)
         self.max_action, self.phi = max_action, phi
 
     def unscaled(self, cond: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -76,7 +76,7 @@ class BCQ:
                                   members, device)
         self.actor_target = copy.deepcopy(self.actor)
         # critics 2m and 2m+1 are member m's twins
-        self.critic = EnsembleMLP(2 * members, cond_dim + act_dim, cfg.critic_hidden, 1, device)
+        self.critic = EnsembleMLP(2 * members, cond_dim + act_dim, cfg.critic_hidden, 1, device=device)
         self.critic_target = copy.deepcopy(self.critic)
         self.vae = ConditionalVAE(cond_dim, act_dim, 2 * act_dim, cfg.vae_hidden, max_action,
                                   members=members, device=device)

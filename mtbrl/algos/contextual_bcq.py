@@ -52,7 +52,7 @@ class ContextualBCQ(Stage2Base):
         super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden,
-                                      self.device)
+                                      device=self.device)
         self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim,
                        device=self.device)
         self.encoder_opt = adam(self.encoder.parameters(), bcq_cfg.lr)

@@ -32,6 +32,9 @@ from mtbrl.nets import (EnsembleMLP, Gaussian, adam, autocast, concat_ensembles,
                         kl_standard_normal, module_device, product_of_gaussians)
 
 VARIANTS = tuple(DISTILL_VARIANTS)
+# train_step's metrics "accepted_frac_task_<i>": the fraction of the other tasks' context transitions
+# that task i's ensembles accepted this step (the official num_selected_trans_other_tasks / their number)
+ACCEPTED_PER_TASK = "accepted_frac_task_"
 
 
 class TeacherStack(nn.Module):
@@ -132,8 +135,12 @@ class MBMLDistill(Stage2Base):
             self.steps += 1
         metrics = {"loss": total.item(), "q_loss": losses["q"].mean().item(),
                    "g_loss": losses["g"].mean().item(), "xi_loss": losses["xi"].mean().item(),
-                   "kl": kl.mean().item(),
-                   **{name: t.item() / divisor for name, (t, divisor) in extra.items()}}
+                   "kl": kl.mean().item()}
+        for name, (t, divisor) in extra.items():
+            if t.dim():  # one value per task: ACCEPTED_PER_TASK + i
+                metrics.update({f"{name}{i}": v / divisor for i, v in enumerate(t.tolist())})
+            else:
+                metrics[name] = t.item() / divisor
         if triplet is not None:
             metrics["triplet_loss"] = triplet.item()
         return metrics
@@ -170,9 +177,12 @@ class MBMLDistill(Stage2Base):
         mask = torch.cat([torch.ones(kl_, nc, dtype=torch.bool, device=self.device),
                           selected.flatten(1)], dim=1)
         posterior = product_of_gaussians(mean, var, mask)
-        # metrics as (tensor, divisor): read after the step, so a GPU is not waited for mid-step
+        # metrics as (tensor, divisor): read after the step, so a GPU is not waited for mid-step;
+        # a (K,) tensor is one metric per task, its name followed by the task's index
+        per_task = self.parallel.gather(accepted.float().sum(dim=(1, 2)) / ((self.k - 1) * nc))
         extra = {"accepted_frac": (accepted.float().sum(), kl_ * (self.k - 1) * nc),
-                 "relabelled_context": (selected.float().sum(dim=(1, 2)).mean(), 1)}
+                 "relabelled_context": (selected.float().sum(dim=(1, 2)).mean(), 1),
+                 ACCEPTED_PER_TASK: (per_task, 1)}
         if self.spec.triplet is None:
             return posterior, None, extra
         anchors = accepted if cfg.triplet_anchor == "accepted" else selected

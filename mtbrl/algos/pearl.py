@@ -42,7 +42,7 @@ class BatchPEARL(Stage2Base):
         super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, cfg.latent_dim, encoder_hidden,
-                                      self.device)
+                                      device=self.device)
         sac_cfg = SACConfig(policy_hidden=cfg.hidden, q_hidden=cfg.hidden, lr=lr,
                             batch_size=cfg.batch_size, reward_scale=cfg.reward_scale)
         self.sac = SAC(obs_dim + cfg.latent_dim, act_dim, max_action, sac_cfg, device=self.device)

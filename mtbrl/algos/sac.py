@@ -38,7 +38,7 @@ class TanhGaussianPolicy(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], max_action: float,
                  members: int = 1, device: torch.device | str | None = None):
         super().__init__()
-        self.net = EnsembleMLP(members, obs_dim, hidden, 2 * act_dim, device)
+        self.net = EnsembleMLP(members, obs_dim, hidden, 2 * act_dim, device=device)
         self.max_action = max_action
 
     def gaussian(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -83,7 +83,7 @@ class SAC:
                                          members, self.device)
         # critics 2m and 2m+1 are member m's twins: one batched module for all of them
         self.critic = EnsembleMLP(2 * members, obs_dim + act_dim + extra_dim, cfg.q_hidden, 1,
-                                  self.device)
+                                  device=self.device)
         if cfg.separate_critic_batches:  # Alg. 9 line 1: both critics start identical
             self.critic.layers.load_state_dict(_twin_copies(self.critic).layers.state_dict())
         self.critic_target = copy.deepcopy(self.critic)

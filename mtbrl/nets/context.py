@@ -69,11 +69,11 @@ class ContextEncoder(nn.Module):
     """q_phi(z | c): per-transition MLP (s, a, r, s') -> (mu, softplus sigma^2), then a product."""
 
     def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200),
-                 device: torch.device | str | None = None):
+                 init: str = "torch", device: torch.device | str | None = None):
         super().__init__()
         self.latent_dim = latent_dim
         self.transition_dim = transition_dim
-        self.net = MLP(transition_dim, hidden, 2 * latent_dim, device)
+        self.net = MLP(transition_dim, hidden, 2 * latent_dim, init, device=device)
 
     def factors(self, context: torch.Tensor) -> Gaussian:
         mean, raw = self.net(context).chunk(2, dim=-1)

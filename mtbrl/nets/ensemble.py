@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mtbrl.nets.mlp import MLP
+from mtbrl.nets.mlp import MLP, apply_init
 
 
 class EnsembleLinear(nn.Module):
@@ -33,16 +33,18 @@ class EnsembleLinear(nn.Module):
 
 
 class EnsembleMLP(nn.Module):
-    """E MLPs of identical shape evaluated together; input (E, B, in) or (B, in) (shared)."""
+    """E MLPs of identical shape evaluated together; input (E, B, in) or (B, in) (shared).
+    `init` as MLP's ("torch" or "rlkit")."""
 
     def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int,
-                 device: torch.device | str | None = None):
+                 init: str = "torch", device: torch.device | str | None = None):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
         self.members = members
         self.layers = nn.ModuleList(
             EnsembleLinear(members, a, b, device) for a, b in zip(dims[:-1], dims[1:])
         )
+        apply_init(self.layers, init)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         """Inputs (E, B, d) per member or (B, d) shared; several are concatenated."""
@@ -62,7 +64,8 @@ class EnsembleMLP(nn.Module):
         first one's device)."""
         first = mlps[0]
         hidden = [layer.out_features for layer in first.layers[:-1]]
-        ens = cls(len(mlps), first.in_dim, hidden, first.out_dim, first.layers[0].weight.device)
+        ens = cls(len(mlps), first.in_dim, hidden, first.out_dim,
+                  device=first.layers[0].weight.device)
         with torch.no_grad():
             for li, layer in enumerate(ens.layers):
                 layer.weight.copy_(torch.stack([m.layers[li].weight.t() for m in mlps]))
@@ -73,7 +76,7 @@ class EnsembleMLP(nn.Module):
         """Member `index` as a standalone MLP with a copy of its weights."""
         hidden = [layer.weight.shape[2] for layer in self.layers[:-1]]
         mlp = MLP(self.layers[0].weight.shape[1], hidden, self.layers[-1].weight.shape[2],
-                  self.layers[0].weight.device)
+                  device=self.layers[0].weight.device)
         with torch.no_grad():
             for src, dst in zip(self.layers, mlp.layers):
                 dst.weight.copy_(src.weight[index].t())
@@ -87,7 +90,7 @@ def concat_ensembles(ensembles: Sequence[EnsembleMLP]) -> EnsembleMLP:
     hidden = [layer.weight.shape[2] for layer in first.layers[:-1]]
     members = sum(e.members for e in ensembles)
     out = EnsembleMLP(members, first.layers[0].weight.shape[1], hidden, first.layers[-1].weight.shape[2],
-                      first.layers[0].weight.device)
+                      device=first.layers[0].weight.device)
     with torch.no_grad():
         for li, layer in enumerate(out.layers):
             layer.weight.copy_(torch.cat([e.layers[li].weight for e in ensembles]))

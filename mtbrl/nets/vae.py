@@ -23,8 +23,8 @@ class ConditionalVAE(nn.Module):
                  device: torch.device | str | None = None):
         super().__init__()
         self.latent_dim, self.max_action, self.latent_clip = latent_dim, max_action, latent_clip
-        self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim, device)
-        self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim, device)
+        self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim, device=device)
+        self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim, device=device)
 
     def encode(self, cond: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mean, log_std = self.encoder(cond, action).chunk(2, dim=-1)

@@ -3,6 +3,11 @@
 A rerun skips every task whose file is complete and valid and redoes the missing or broken ones;
 each file is renamed into place only when its task finished, so a killed run loses only the
 tasks in flight.
+
+With `collect.tasks_per_worker` > 1 the tasks are trained in fixed groups (0..n-1, n..2n-1, ...)
+as one batched SAC, whose result for a task depends on the whole group. So a file is valid only
+if it was made in its own group, and a missing or broken file is made again by rerunning its
+whole group: one content per folder and file name, however the run was interrupted.
 """
 
 from __future__ import annotations
@@ -16,9 +21,10 @@ import torch
 
 from mtbrl.algos.online import ReplayBuffer, rollout, run_sac
 from mtbrl.algos.sac import SAC
-from mtbrl.config import CollectConfig, ExperimentConfig, stable_hash, to_dict
-from mtbrl.data import is_valid_task_batch, read_metadata, write_task_batch
-from mtbrl.envs import get_distribution, make_env, task_set
+from mtbrl.config import CollectConfig, EnvConfig, ExperimentConfig, stable_hash, to_dict
+from mtbrl.data import read_metadata, write_task_batch
+from mtbrl.data.io import task_batch_problem
+from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
                                     task_device)
@@ -30,13 +36,15 @@ def task_file(out_dir: str | Path, task_index: int) -> Path:
 
 def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: CollectConfig,
                   seeds: list[int], out_paths: list[str | Path], split: str = "train",
-                  report=None, device: torch.device | str = "cpu") -> list[dict]:
+                  report=None, env_cfg: EnvConfig = EnvConfig(),
+                  device: torch.device | str = "cpu") -> list[dict]:
     """Run SAC on each task (as one batched agent when several, on `device`); keep the first
-    `cfg.interactions` transitions of each task's buffer and write one file per task."""
+    `cfg.interactions` transitions of each task's buffer and write one file per task.
+    Actions are stored as the learners see them, normalised to [-1, 1] (metadata `actions`)."""
     start = time.time()
     seed_everything(seeds[0])
     spec = get_distribution(distribution)
-    envs = [make_env(distribution, task=task, horizon=cfg.horizon) for task in tasks]
+    envs = [make_env(distribution, task=task, horizon=cfg.horizon, **to_dict(env_cfg)) for task in tasks]
     members = len(tasks)
     agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members, device=device)
     buffers = [ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim) for _ in tasks]
@@ -60,7 +68,8 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
         meta = {
             "distribution": distribution, "task_index": i, "task": task, "split": split,
             "seed": seeds[m], "collector": {"algorithm": "sac", "batched_with": task_indices,
-                                            **to_dict(cfg)},
+                                            **collector_settings(cfg)},
+            "env": to_dict(env_cfg), "actions": action_metadata(distribution),
             "episode_returns": [log.returns[e] for e in ends],
             "episode_info_means": [log.info_means[e] for e in ends],
             "sac_return_curve": {"env_steps": log.end_steps, "returns": log.returns},
@@ -73,14 +82,21 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
 
 
 @ray.remote(num_cpus=1)
-def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, device):
+def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, env_cfg, device):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401  (registers the environments in this worker)
 
     metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths,
-                          report=Reporter(board, tuple(task_indices)), device=task_device(device))
+                          report=Reporter(board, tuple(task_indices)), env_cfg=env_cfg,
+                          device=task_device(device))
     return [{k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
                                   "n_transitions")} for meta in metas]
+
+
+def collector_settings(cfg: CollectConfig) -> dict:
+    """The collector settings that decide what a collection makes (the folder's key, each file's
+    metadata): all of `collect` but num_gpus, which says only where the work runs."""
+    return {k: v for k, v in to_dict(cfg).items() if k != "num_gpus"}
 
 
 def task_seed(data_seed: int, task_index: int) -> int:
@@ -88,17 +104,45 @@ def task_seed(data_seed: int, task_index: int) -> int:
 
 
 def collection_dir(root: str | Path, cfg: ExperimentConfig) -> Path:
-    """Content-addressed: one folder per (distribution, data seed, tasks, collector config);
+    """Content-addressed: one folder per (distribution, data seed, tasks, collector and env config);
     the GPUs a task asks for say where it runs, not what it makes, and stay out of the key."""
     tasks = train_tasks(cfg)
-    collector = {k: v for k, v in to_dict(cfg.collect).items() if k != "num_gpus"}
-    key = {"collect": collector, "data_seed": cfg.data_seed, "tasks": tasks}
+    key = {"collect": collector_settings(cfg.collect), "data_seed": cfg.data_seed, "tasks": tasks,
+           "env": to_dict(cfg.env)}
     return Path(root) / "data" / f"{cfg.distribution}-{stable_hash(key)}"
 
 
 def train_tasks(cfg: ExperimentConfig) -> list:
     tasks = task_set(cfg.distribution, "train")
-    return tasks[: cfg.n_train_tasks] if cfg.n_train_tasks else tasks
+    return tasks[: cfg.n_train_tasks] if cfg.n_train_tasks is not None else tasks
+
+
+def task_groups(n_tasks: int, tasks_per_worker: int) -> list[list[int]]:
+    """The fixed groups of task indices trained together as one batched SAC."""
+    size = max(1, tasks_per_worker)
+    return [list(range(g, min(g + size, n_tasks))) for g in range(0, n_tasks, size)]
+
+
+def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
+                 group: list[int]) -> str | None:
+    """Why `task_file(out_dir, index)` is not task `index`'s batch of this collection (one line),
+    or None: it must read, be that task's, and, when the collector made it, come from the same
+    collector settings, seed and group."""
+    path = task_file(out_dir, index)
+    problem = task_batch_problem(path, cfg.distribution, index, task)
+    if problem is not None:
+        return problem
+    meta = read_metadata(path)
+    collector = meta.get("collector")
+    if collector is None or meta.get("source"):  # imported (Minari) on purpose: task checked
+        return None
+    made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with", "num_gpus")}
+    if made != collector_settings(cfg.collect) or meta.get("seed") != task_seed(cfg.data_seed, index):
+        return f"{path}: collected with other settings or another seed than this folder's"
+    if list(collector.get("batched_with") or [index]) != group:
+        return (f"{path}: collected in the group of tasks {collector.get('batched_with')}, "
+                f"not {group} (a batched SAC's result depends on its whole group)")
+    return None
 
 
 def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | None = None,
@@ -108,26 +152,31 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
     out_dir = Path(out_dir)
     tasks = train_tasks(cfg)
     summaries: dict[int, dict] = {}
-    todo = []
-    for i, task in enumerate(tasks):
-        path = task_file(out_dir, i)
-        if is_valid_task_batch(path, cfg.distribution):
-            meta = read_metadata(path)
+    groups, replaced = [], []
+    for group in task_groups(len(tasks), cfg.collect.tasks_per_worker):
+        found = {i: file_problem(cfg, out_dir, i, tasks[i], group) for i in group}
+        if any(found.values()):
+            groups.append(group)
+            again = f" (its group of tasks {group} is collected again)" if len(group) > 1 else ""
+            replaced += [f"replacing {p}{again}" for i, p in found.items()
+                         if p and task_file(out_dir, i).exists()]
+            continue
+        for i in group:
+            meta = read_metadata(task_file(out_dir, i))
             summaries[i] = {"task_index": i, "final_return": meta.get("final_return"),
                             "episode_returns": meta.get("episode_returns", []),
                             "wall_s": meta.get("wall_s", 0.0), "n_transitions": meta["n_transitions"],
                             "skipped": True}
-        else:
-            todo.append(i)
+    todo = [i for group in groups for i in group]
+    if show and replaced:
+        print("\n".join(replaced), flush=True)
     if todo:
         board = ProgressBoard.remote()
-        size = max(1, cfg.collect.tasks_per_worker)
-        groups = [todo[g:g + size] for g in range(0, len(todo), size)]
         gpus = gpu_request(cfg.collect.num_gpus, cfg.device, "collect.num_gpus")
         refs = [_collect_remote.options(num_gpus=gpus).remote(
                     cfg.distribution, group, [tasks[i] for i in group], cfg.collect,
                     [task_seed(cfg.data_seed, i) for i in group],
-                    [str(task_file(out_dir, i)) for i in group], board, cfg.device)
+                    [str(task_file(out_dir, i)) for i in group], board, cfg.env, cfg.device)
                 for group in groups]
 
         def line(key, results):

@@ -8,6 +8,7 @@ method of `mtbrl.methods.METHODS`; each builder gets the same `Stage2Inputs` and
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -26,7 +27,7 @@ from mtbrl.algos.evaluate import evaluate_task
 from mtbrl.algos.pearl import BatchPEARL
 from mtbrl.algos.policy import Students
 from mtbrl.algos.single_task import SingleTaskBCQ
-from mtbrl.config import ExperimentConfig
+from mtbrl.config import EvalConfig, ExperimentConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch
 from mtbrl.envs import get_distribution, make_env, task_set
 from mtbrl.errors import ConfigError
@@ -160,25 +161,61 @@ def build_algorithm(cfg: ExperimentConfig, root: str | Path, data_dir: str | Pat
     return BUILDERS[cfg.method](inputs)
 
 
-def evaluation_tasks(cfg: ExperimentConfig) -> list:
-    tasks = task_set(cfg.distribution, cfg.evaluation.split)
-    return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
+def evaluation_protocol(cfg: ExperimentConfig, epoch: int, epochs: int) -> EvalConfig | None:
+    """When and how stage 2 evaluates after `epoch` (of `epochs`): the full protocol
+    (cfg.evaluation) after the last epoch, the intermediate one (its `intermediate_*` settings:
+    fewer episodes or test tasks) every stage2.eval_every epochs before it, else None."""
+    ev = cfg.evaluation
+    if epoch == epochs - 1:
+        return ev
+    if (epoch + 1) % cfg.stage2.eval_every:
+        return None
+    episodes = ev.intermediate_episodes or ev.episodes
+    return dataclasses.replace(
+        ev, episodes=episodes, report_from=ev.intermediate_report_from or min(ev.report_from, episodes),
+        max_tasks=ev.intermediate_max_tasks or ev.max_tasks)
 
 
-@ray.remote(num_cpus=0)
-def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed):
+def evaluation_tasks(cfg: ExperimentConfig, protocol: EvalConfig | None = None) -> list:
+    ev = protocol or cfg.evaluation
+    tasks = task_set(cfg.distribution, ev.split)
+    return tasks[: ev.max_tasks] if ev.max_tasks else tasks
+
+
+@ray.remote(num_cpus=1)
+def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed, env_options):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
 
-    env = make_env(distribution, task=task, horizon=horizon)
+    env = make_env(distribution, task=task, horizon=horizon, **env_options)
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
-def evaluate_policy(policy, cfg: ExperimentConfig, seed: int) -> list:
-    """Alg. 5 on every evaluation task, one CPU Ray task per task (a policy's weights are
-    copied to the CPU first)."""
-    ref = ray.put(copy.deepcopy(policy).to("cpu"))
-    ev = cfg.evaluation
-    return ray.get([_evaluate_remote.remote(ref, cfg.distribution, task, ev.horizon, ev.episodes,
-                                            ev.report_from, seed + 1000 * i)
-                    for i, task in enumerate(evaluation_tasks(cfg))])
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
+                    placement_group=None, protocol: EvalConfig | None = None) -> list:
+    """Alg. 5 on every evaluation task, one Ray remote task of `cpus` CPUs per task (in
+    `placement_group` when given: a Tune trial's reservation), or with cpus=None one after
+    another in this process (where no CPU is reserved for child tasks); `protocol` (default
+    cfg.evaluation) says how many episodes on how many tasks. The policy's weights are copied
+    to the CPU first: evaluation runs on CPUs wherever the policy was trained."""
+    ev = protocol or cfg.evaluation
+    tasks = evaluation_tasks(cfg, ev)
+    env_options = to_dict(cfg.env)
+    policy = copy.deepcopy(policy).to("cpu")
+    if cpus is None:
+        import mtbrl.envs  # noqa: F401
+
+        return [evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
+                                                              horizon=ev.horizon, **env_options),
+                              ev.episodes, ev.report_from, seed + 1000 * i)
+                for i, task in enumerate(tasks)]
+    options = {"num_cpus": cpus}
+    if placement_group is not None:
+        from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+        options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(placement_group)
+    ref = ray.put(policy)
+    return ray.get([_evaluate_remote.options(**options).remote(
+                        ref, cfg.distribution, task, ev.horizon, ev.episodes, ev.report_from,
+                        seed + 1000 * i, env_options)
+                    for i, task in enumerate(tasks)])

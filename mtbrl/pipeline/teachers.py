@@ -4,6 +4,12 @@ next-state ensemble, one Ray remote task per training task.
 Each component is an artifact keyed by (task batch fingerprint, its own config, seed): a second
 run with the same inputs trains nothing, a changed config retrains only that component, and a
 restarted task continues from the checkpoint its component wrote last.
+
+With `teachers.tasks_per_worker` > 1 the BCQ teachers of a fixed group of tasks (0..n-1,
+n..2n-1, ...) are one batched model sharing one random stream, so a teacher depends on its whole
+group: the group is part of its key, and a missing teacher is made by training its whole group
+again (never alone, which would store a different model under the same key). Unset, the group
+is every task where the Ray tasks get a GPU and one task otherwise (`group_size`).
 """
 
 from __future__ import annotations
@@ -18,11 +24,11 @@ import torch
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
 from mtbrl.algos.online import rollout
-from mtbrl.config import ExperimentConfig, TeachersConfig, to_dict
+from mtbrl.config import EnvConfig, ExperimentConfig, TeachersConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
-from mtbrl.pipeline.collect import task_file, task_seed, train_tasks
+from mtbrl.pipeline.collect import task_file, task_groups, task_seed, train_tasks
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, rng_state, seed_everything,
                                     set_rng_state, set_torch_threads, task_device)
@@ -79,19 +85,60 @@ def run_resumable(trainer, total: int, checkpoint: Path, every: int, generator: 
     return {"resumed_from_step": resumed, "history": history, "extra": extra}
 
 
-def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distribution: str) -> dict:
-    """One artifact key per component; the next-state ensemble only where dynamics differ."""
+def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distribution: str,
+                   group: list[tuple[str, int]] | None = None) -> dict:
+    """One artifact key per component; the next-state ensemble only where dynamics differ.
+    `group`: (fingerprint, seed) of every task whose BCQ teacher is trained in one batched model
+    with this one (itself included); a group of one leaves the key as a lone teacher's."""
     keys = {name: artifact_key(component=name, data=fingerprint, seed=seed,
                                config=to_dict(getattr(cfg, name)))
             for name in COMPONENTS}
+    if group is not None and len(group) > 1:
+        keys["bcq"] = artifact_key(component="bcq", data=fingerprint, seed=seed,
+                                   config=to_dict(cfg.bcq), batched_with=[list(g) for g in group])
     if get_distribution(distribution).differs_in != "dynamics":
         keys.pop("next_state_ensemble")
     return keys
 
 
+def group_keys(cfg: TeachersConfig, fingerprints: list[str], seeds: list[int],
+               distribution: str) -> list[dict]:
+    """The component keys of every task of one batched group, in order."""
+    group = list(zip(fingerprints, seeds))
+    return [component_keys(cfg, fp, seed, distribution, group) for fp, seed in group]
+
+
+def group_size(cfg: TeachersConfig, n_tasks: int, gpus: float) -> int:
+    """How many teachers one Ray task trains as one batched model: `tasks_per_worker`, or by
+    default all of them where the Ray tasks get a GPU (`gpus` > 0: one kernel for K tasks, not K
+    processes sharing the device) and one per Ray task on CPUs (two processes beat one 2-thread
+    process there)."""
+    if cfg.tasks_per_worker is not None:
+        return max(1, cfg.tasks_per_worker)
+    return max(1, n_tasks) if gpus > 0 else 1
+
+
+def teacher_groups(cfg: ExperimentConfig, gpus: float = 0.0) -> list[list[int]]:
+    """The fixed groups of training tasks whose BCQ teachers are one batched model each, of
+    `group_size` tasks given the GPUs a stage-1 Ray task gets (`gpus`, from `gpu_request`)."""
+    n_tasks = len(train_tasks(cfg))
+    return task_groups(n_tasks, group_size(cfg.teachers, n_tasks, gpus))
+
+
+def teacher_keys(cfg: ExperimentConfig, data_dir: str | Path, gpus: float = 0.0) -> list[dict]:
+    """The component keys of every training task of `cfg`, collected into `data_dir`; `gpus` as
+    `teacher_groups` (it decides the default groups, which are part of the BCQ keys)."""
+    keys: list[dict] = []
+    for group in teacher_groups(cfg, gpus):
+        keys += group_keys(cfg.teachers,
+                           [read_metadata(task_file(data_dir, i))["content_sha256"] for i in group],
+                           [task_seed(cfg.data_seed, i) for i in group], cfg.distribution)
+    return keys
+
+
 def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: int | None,
-                 seed: int) -> float:
-    env = make_env(distribution, task=task, horizon=horizon)
+                 seed: int, env_cfg: EnvConfig = EnvConfig()) -> float:
+    env = make_env(distribution, task=task, horizon=horizon, **to_dict(env_cfg))
     torch.manual_seed(seed)  # the candidates' noise: the same model gives the same return
     returns = rollout(env, agent.act, episodes, seed=seed)
     return sum(returns) / len(returns)
@@ -99,30 +146,33 @@ def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: in
 
 def train_task_teachers(distribution: str, task_index: int, task, data_path: str | Path,
                         cfg: TeachersConfig, seed: int, root: str | Path, evaluate: bool = False,
-                        horizon: int | None = None, report=None,
+                        horizon: int | None = None, report=None, env_cfg: EnvConfig = EnvConfig(),
                         device: torch.device | str = "cpu") -> dict:
     """Train (or find) every component of one task; returns keys, what was trained, timings."""
     return train_teachers(distribution, [task_index], [task], [data_path], cfg, [seed], root,
-                          evaluate, horizon, report, device)[0]
+                          evaluate, horizon, report, env_cfg, device)[0]
 
 
 def train_teachers(distribution: str, task_indices: list[int], tasks: list,
                    data_paths: list[str | Path], cfg: TeachersConfig, seeds: list[int],
                    root: str | Path, evaluate: bool = False, horizon: int | None = None,
-                   report=None, device: torch.device | str = "cpu") -> list[dict]:
-    """Every component of each task, trained on `device`: the missing BCQ teachers of the group
-    trained together as one batched model, the ensembles one task after the other. The artifacts
-    are the same whatever the device (loaded onto the CPU, then moved where they are used)."""
+                   report=None, env_cfg: EnvConfig = EnvConfig(),
+                   device: torch.device | str = "cpu") -> list[dict]:
+    """Every component of each task, trained on `device`: the BCQ teachers of the group trained
+    together as one batched model (all of them when one is missing: see the module's docstring),
+    the ensembles one task after the other. The artifacts are the same whatever the device
+    (loaded onto the CPU, then moved where they are used)."""
     store = ArtifactStore(root)
     spec = get_distribution(distribution)
     batches = [TaskBatch.load(p, distribution) for p in data_paths]
-    keys = [component_keys(cfg, b.fingerprint, s, distribution) for b, s in zip(batches, seeds)]
+    keys = group_keys(cfg, [b.fingerprint for b in batches], seeds, distribution)
     summaries = [{"task_index": i, "keys": k, "trained": [], "cached": [], "resumed_from_step": {},
                   "wall_s": {}} for i, k in zip(task_indices, keys)]
     progress = _Progress(report)
-    missing = [m for m, k in enumerate(keys) if not store.exists("bcq", k["bcq"])]
+    absent = [m for m, k in enumerate(keys) if not store.exists("bcq", k["bcq"])]
+    missing = list(range(len(keys))) if absent else []  # the whole group, or nothing
     for m, k in enumerate(keys):
-        if m not in missing:
+        if m not in absent:
             summaries[m]["cached"].append("bcq")
             summaries[m]["wall_s"]["bcq"] = store.meta("bcq", k["bcq"]).get("wall_s", 0.0)
     if missing:
@@ -134,13 +184,15 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
         trainer = BatchTrainer(agent, MultiTaskBatch([batches[m] for m in missing], device),
                                cfg.bcq.batch_size)
         on_step = _best_by_return(agent, cfg, distribution, [tasks[m] for m in missing], horizon,
-                                  seeds[missing[0]]) if cfg.bcq.select_best_by_online_return else None
+                                  seeds[missing[0]], env_cfg) if cfg.bcq.select_best_by_online_return else None
         group_key = artifact_key(component="bcq_group", members=[keys[m]["bcq"] for m in missing])
         result = run_resumable(trainer, cfg.bcq.steps, store.checkpoint("bcq_group", group_key),
                                cfg.checkpoint_every, generator,
                                progress.stage(len(missing)), on_step)
         wall = (time.time() - start) / len(missing)
         for j, m in enumerate(missing):
+            if m not in absent:  # the same model as the stored one: keep that
+                continue
             best = result["extra"].get("best_state", {}).get(j)
             _save(store, "bcq", keys[m]["bcq"], best or agent.member_state(j), cfg, distribution,
                   task_indices[m], tasks[m], seeds[m], batches[m], result, wall,
@@ -172,7 +224,8 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
             agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
             agent.load_state_dict(store.load("bcq", k["bcq"])[0])
             summaries[m]["bcq_return"] = evaluate_bcq(agent, distribution, tasks[m],
-                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000)
+                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000,
+                                                      env_cfg)
     return summaries
 
 
@@ -213,7 +266,7 @@ def _done(summary: dict, name: str, result: dict, wall: float) -> None:
     summary["wall_s"][name] = wall
 
 
-def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed):
+def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed, env_cfg):
     """USES THE ENVIRONMENT during batch training (the official code's model selection):
     keeps, per member, the state with the best online return on its own task."""
 
@@ -225,7 +278,7 @@ def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizo
             lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
                        agent.actor.max_action, cfg.bcq)
             lone.load_state_dict(agent.member_state(j))
-            ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed)
+            ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed, env_cfg)
             if ret > best_return.get(j, float("-inf")):
                 best_return[j], best_state[j] = ret, copy.deepcopy(agent.member_state(j))
 
@@ -240,15 +293,6 @@ def _teachers_remote(distribution, task_indices, *args, board=None, device="auto
                           device=task_device(device), **kwargs)
 
 
-def group_size(cfg: TeachersConfig, n_tasks: int, gpus: float) -> int:
-    """How many teachers one Ray task trains as one batched model: `tasks_per_worker`, or by
-    default all of them on a GPU (one kernel for K tasks, not K processes sharing the device)
-    and one per Ray task on CPUs (two processes beat one 2-thread process there)."""
-    if cfg.tasks_per_worker is not None:
-        return max(1, cfg.tasks_per_worker)
-    return max(1, n_tasks) if gpus > 0 else 1
-
-
 def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
                  evaluate: bool = False, address: str | None = None, show: bool = True) -> list[dict]:
     """Stage 1 for every training task of `cfg`, one Ray task each; cached components are reused."""
@@ -259,25 +303,28 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
         teachers.next_state_ensemble.steps
         if get_distribution(cfg.distribution).differs_in == "dynamics" else 0)
     store = ArtifactStore(root)
-    cached, todo = {}, []
-    for i, task in enumerate(tasks):
-        keys = component_keys(teachers, read_metadata(task_file(data_dir, i))["content_sha256"],
-                              task_seed(cfg.data_seed, i), cfg.distribution)
-        if not evaluate and all(store.exists(name, key) for name, key in keys.items()):
+    # asked first: where the Ray tasks get a GPU, the default groups are larger (group_size)
+    gpus = gpu_request(teachers.num_gpus, cfg.device, "teachers.num_gpus")
+    all_keys = teacher_keys(cfg, data_dir, gpus)
+    cached, groups = {}, []
+    for group in teacher_groups(cfg, gpus):
+        if evaluate or not all(store.exists(name, key) for i in group
+                               for name, key in all_keys[i].items()):
+            groups.append(group)
+            continue
+        for i in group:
+            keys = all_keys[i]
             cached[i] = {"task_index": i, "keys": keys, "trained": [], "cached": list(keys),
                          "resumed_from_step": {},
                          "wall_s": {n: store.meta(n, k).get("wall_s", 0.0) for n, k in keys.items()}}
-        else:
-            todo.append(i)
+    todo = [i for group in groups for i in group]
     board = ProgressBoard.remote() if todo else None
-    gpus = gpu_request(teachers.num_gpus, cfg.device, "teachers.num_gpus") if todo else 0.0
-    size = group_size(teachers, len(todo), gpus)
-    groups = [todo[g:g + size] for g in range(0, len(todo), size)]
     refs = [_teachers_remote.options(num_gpus=gpus).remote(
                 cfg.distribution, group, [tasks[i] for i in group],
                 [str(task_file(data_dir, i)) for i in group], teachers,
                 [task_seed(cfg.data_seed, i) for i in group], str(Path(root).absolute()),
-                evaluate=evaluate, horizon=cfg.evaluation.horizon, board=board, device=cfg.device)
+                evaluate=evaluate, horizon=cfg.evaluation.horizon, env_cfg=cfg.env, board=board,
+                device=cfg.device)
             for group in groups]
 
     def line(key, group):

@@ -29,14 +29,15 @@ defaults:
     q_hidden: [128, 128, 128]
     g_hidden: [512, 512, 512]
     xi_hidden: [128, 128, 128]
-    reward_threshold: 0.05
   contextual_bcq:  # sized as Q_D, G_D and xi_D (SPEC.md, Baselines)
     critic_hidden: [128, 128, 128]
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
-  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 10}
-  evaluation: {episodes: 5, report_from: 3}
+  # A learning curve of 10 points: every 2nd epoch episode 2 of 2 on the 8 test tasks (the
+  # context of episode 1 already inferring the task), the full protocol after the last epoch.
+  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 2}
+  evaluation: {episodes: 5, report_from: 3, intermediate_episodes: 2, intermediate_report_from: 2}
   transfer:
     imitation_transitions: 5000
     imitation_steps: 2000
@@ -49,11 +50,3 @@ defaults:
       batch_size: 128
       separate_critic_batches: true
       policy_target_rate: 0.1
-distributions:
-  WalkerParam:
-    distill: {reward_threshold: 0.1, next_state_threshold: 0.2}
-  AntDir: {distill: {reward_threshold: 0.1}}
-  AntGoal: {distill: {reward_threshold: 0.1}}
-  HumanoidDir-M: {distill: {reward_threshold: 0.2}}
-  HumanoidDir: {distill: {reward_threshold: 0.2}}
-  UmazeGoal-M: {distill: {reward_threshold: 0.02}}

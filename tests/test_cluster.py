@@ -99,7 +99,7 @@ def test_tiny_sweep_on_two_nodes_with_a_worker_that_sees_only_the_workspace(tmp_
     nodes = [head]
     driver_env = {**BASE_ENV, "PYTHONPATH": str(REPO), "TUNE_GLOBAL_CHECKPOINT_S": "0.5"}
     sweep = [sys.executable, "-m", "mtbrl.cli", "sweep", str(REPO / "tune_configs" / "tiny.yaml"),
-             "--root", str(root), "--address", address]
+             "--root", str(root), "--address", address, "--storage", f"file://{tmp_path}/tune"]
     try:
         time.sleep(3)
         nodes.append(_node(address, cwds / "worker", hidden, cpus=2))

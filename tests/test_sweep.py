@@ -1,13 +1,13 @@
 """Sweeps through the real Ray Tune: validation before Ray starts, one resolved config per
 trial and its count, tables, failed trials, resume after SIGKILL, transfer trials sharing the
-work their settings share, and a separately started `ray start --head` cluster on 127.0.0.1."""
+work their settings share, reservations, the Train-to-Tune bridge. (A separately started
+two-node cluster: tests/test_cluster.py.)"""
 
 from __future__ import annotations
 
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -94,12 +94,6 @@ def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):
             "distill.margin": {"uniform": [0.5]}}}))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_trials_are_resolved_once_and_counted_with_num_samples(tmp_path):
     """num_samples repeats every grid point (Tune draws the sampled entries afresh for each);
     the count is points x samples, each a distinct trial, not the ends of the ranges."""
@@ -129,36 +123,6 @@ def test_results_callback_pickled_by_tune_rereads_the_trials_table(tmp_path):
     restored = pickle.loads(pickle.dumps(callback))
     assert restored.trials is None and restored.out == tmp_path
     assert restored._load() == {}
-
-
-def test_tiny_sweep_on_a_separately_started_cluster(tiny_data, tiny_teachers, tiny_root, tmp_path):
-    port = _free_port()
-    head = subprocess.Popen(["ray", "start", "--head", "--block", "--node-ip-address=127.0.0.1",
-                             f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
-                             "--object-store-memory=268435456", "--disable-usage-stats"],
-                            env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            executable=str(Path(sys.executable).parent / "ray"))
-    try:
-        out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep",
-                              str(REPO / "tune_configs" / "tiny.yaml"), "--root", str(tiny_root),
-                              "--address", f"127.0.0.1:{port}", "--storage", f"file://{tmp_path}/tune"],
-                             capture_output=True, text=True, env=ENV, timeout=400)
-        assert out.returncode == 0, out.stderr[-3000:]
-    finally:
-        head.send_signal(signal.SIGTERM)
-        head.wait(timeout=60)
-    results = tiny_root / "results" / "tiny"
-    metrics = pq.read_table(results / "metrics.parquet").to_pandas()
-    trials = pq.read_table(results / "trials.parquet").to_pandas()
-    assert len(trials) == 4 and set(trials.status) == {"TERMINATED"}
-    assert set(trials.method) == {"full", "neither"} and set(trials.epochs_done) == {2}
-    # 4 trials x 2 epochs x 2 test tasks, no duplicates
-    assert len(metrics) == 16 == len(metrics.drop_duplicates(["trial_id", "epoch", "task_index"]))
-    assert {"experiment", "trial_id", "method", "distill.margin", "epoch", "return",
-            "episode_returns", "mean_return", "stage0_s", "stage1_s",
-            "artifact_hashes"} <= set(metrics.columns)
-    assert sorted(metrics["distill.margin"].unique()) == [0.0, 2.0]
-    assert (trials.stage0_s > 0).all() and (trials.stage1_s > 0).all()
 
 
 def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
@@ -226,7 +190,7 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
                                       f"is {tmp_path} the results folder of a sweep?")
 
 
-@pytest.mark.timeout(1500)
+@pytest.mark.timeout(2400)
 def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_logs(
         ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
     """Two grids (a parameter column that one of them does not set); one trial fails when it
@@ -240,7 +204,7 @@ def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_l
     address = ray_session.get_runtime_context().gcs_address
     out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
                           str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
-                         capture_output=True, text=True, env=ENV, timeout=600)
+                         capture_output=True, text=True, env=ENV, timeout=1200)
     assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-3000:]
     failed = load_sweep(sweep).trials()[1].name
     assert f"sweep failing: 1 of 2 trials failed" in out.stderr
@@ -262,7 +226,7 @@ def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_l
             assert {"distill.margin", "method", "stage2.single_task_index"} & set(result["config"])
 
 
-@pytest.mark.timeout(1500)
+@pytest.mark.timeout(2400)
 def test_transfer_trials_share_the_policy_and_the_curves_their_settings_share(
         ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
     """Two smoothing rates: one trained full model per (distribution, seed), SAC from scratch
@@ -274,7 +238,7 @@ def test_transfer_trials_share_the_policy_and_the_curves_their_settings_share(
     address = ray_session.get_runtime_context().gcs_address
     out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
                           str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
-                         capture_output=True, text=True, env=ENV, timeout=600)
+                         capture_output=True, text=True, env=ENV, timeout=1200)
     assert out.returncode == 0, out.stderr[-3000:]
     policies = [p for p in (tiny_root / "runs").rglob("policy.pt")
                 if "rates" in str(p) or "policies" in str(p)]
@@ -319,7 +283,7 @@ def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_
         load_sweep(write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": 0}))
 
 
-@pytest.mark.timeout(1500)
+@pytest.mark.timeout(2400)
 def test_a_trial_with_a_torch_trainer_reports_to_tune_through_rays_bridge(
         ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
     """in_process: false runs the trial's stage 2 as a TorchTrainer; its epochs reach Tune

@@ -22,7 +22,7 @@ import re
 import time
 import typing
 import uuid
-from dataclasses import fields, is_dataclass
+from dataclasses import is_dataclass
 from typing import Any, Iterable, Sequence
 
 import pyarrow as pa

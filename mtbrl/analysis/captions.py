@@ -46,7 +46,7 @@ def protocol(kind: str, rows: pd.DataFrame) -> str:
     if kind == "transfer":
         steps = np.diff(sorted(rows["env_steps"].unique()))
         every = f"every {int(np.median(steps)):,} environment steps" if len(steps) else "once"
-        return f"evaluated {every}, one episode of the deterministic policy"
+        return f"evaluated {every}, the deterministic policy"
     points = rows.groupby(["trial_id", "epoch"]).agg(tasks=("task_index", "nunique"),
                                                     row=("return", "idxmax")).reset_index()
     points["last"] = points["epoch"] == points.groupby("trial_id")["epoch"].transform("max")
@@ -68,10 +68,13 @@ def protocol(kind: str, rows: pd.DataFrame) -> str:
             f"after the last epoch: {final}")
 
 
-def caption(kind: str, rows: pd.DataFrame, seeds: int, window: int | None,
+def caption(kind: str, rows: pd.DataFrame, seeds: tuple[int, int], window: int | None,
             include_current: bool) -> str:
-    """The figure's caption: the spread drawn, the smoothing, the evaluation protocol."""
-    spread = (f"mean ± std across {seeds} seeds (band)" if seeds > 1
+    """The figure's caption: the spread drawn (`seeds`: the fewest and most seeds of a curve's
+    last point), the smoothing, the evaluation protocol."""
+    fewest, most = seeds
+    count = f"{fewest}-{most}" if fewest != most else f"{most}"
+    spread = (f"mean ± std across {count} seeds (band)" if most > 1
               else "1 seed (no band: add seeds for the spread)")
     smoothing = ("smoothing: none" if window is None else
                  f"smoothing: trailing mean of {window} evaluations"

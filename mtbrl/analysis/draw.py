@@ -103,7 +103,8 @@ def _curve_panel(ax, drawing: Drawing, dist: str) -> None:
         ax.annotate(f"{drawing.reference_labels[policy]} {mean:.1f}", (1, mean),
                     xycoords=("axes fraction", "data"), xytext=(-3, 2),
                     textcoords="offset points", ha="right", va="bottom", fontsize=7,
-                    color=REFERENCE_STYLE[policy]["color"])
+                    color=REFERENCE_STYLE[policy]["color"],
+                    bbox={"facecolor": "white", "alpha": 0.7, "linewidth": 0, "pad": 0.5})
     ax.set_title(f"{dist}: mean over the test tasks", fontsize=10)
     ax.set_xlabel(drawing.xlabel)
     ax.set_ylabel(drawing.ylabel)

@@ -262,11 +262,13 @@ def _plot(name: str, rows: pd.DataFrame, folder: Path | None, out_dir: str | Pat
                                 "only)")
     xlabel, ylabel = axis_labels(spec.kind, rows)
     seeds = int(curves["n"].max())
+    last = curves.sort_values(spec.x).groupby(["distribution", spec.series]).tail(1)
     refs = _references(rows, folder, references)
     drawing = Drawing(spec.series, spec.x, values, {v: spec.label(v) for v in values}, dists,
                       curves, _task_stats(spec, rows), refs, POLICIES, xlabel, ylabel,
                       {d: get_distribution(d).task_meaning for d in dists}, spec.title,
-                      caption(spec.kind, rows, seeds, window, include_current),
+                      caption(spec.kind, rows, (int(last["n"].min()), seeds), window,
+                              include_current),
                       x_shift=1 if spec.x == "epoch" else 0)
     fig, labels = draw_figure(drawing)
     out_dir = Path(out_dir)
@@ -274,7 +276,6 @@ def _plot(name: str, rows: pd.DataFrame, folder: Path | None, out_dir: str | Pat
     path = out_dir / f"{name}.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
-    last = curves.sort_values(spec.x).groupby(["distribution", spec.series]).tail(1)
     write_atomic_text(out_dir / f"{name}.legend.json", json.dumps(
         {"figure": name, "labels": labels[:len(values)], "values": list(values),
          "distributions": dists, "xlabel": xlabel, "ylabel": ylabel, "seeds": seeds,

@@ -443,9 +443,6 @@ def validate(cfg: ExperimentConfig, where: str = "config") -> ExperimentConfig:
     ev = cfg.evaluation
     if not 1 <= ev.report_from <= ev.episodes:
         raise ConfigError(f"{where}: evaluation.report_from must be in 1..evaluation.episodes")
-    for key in ("intermediate_episodes", "intermediate_max_tasks"):
-        if getattr(ev, key) is not None and getattr(ev, key) < 1:
-            raise ConfigError(f"{where}: evaluation.{key} must be >= 1 or null")
     episodes = ev.intermediate_episodes or ev.episodes
     if not 1 <= (ev.intermediate_report_from or min(ev.report_from, episodes)) <= episodes:
         raise ConfigError(f"{where}: evaluation.intermediate_report_from must be in "

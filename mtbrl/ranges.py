@@ -64,6 +64,9 @@ RANGES: dict[str, Range] = {
     "cpus_per_worker": COUNT, "single_task_index": NON_NEGATIVE_INT, "episodes": COUNT,
     "report_from": COUNT, "max_tasks": COUNT, "imitation_transitions": COUNT,
     "imitation_steps": NON_NEGATIVE_INT, "env_steps": COUNT,
+    # null (None) means "as the full protocol"; a value must be a count
+    "intermediate_episodes": COUNT, "intermediate_report_from": COUNT,
+    "intermediate_max_tasks": COUNT,
 }
 
 

@@ -385,14 +385,23 @@ def test_plot_with_nothing_drawn_exits_non_zero(tmp_path):
 
 
 def test_mujoco_writes_no_log_file_into_the_working_directory(tmp_path):
-    code = ("from mtbrl.envs import make_env\n"
+    """MuJoCo's own handler appends every warning to MUJOCO_LOG.TXT in the working directory;
+    after `mtbrl.envs` is imported a warning is a Python warning instead. The project's models
+    raise none (HalfCheetah's no longer uses the deprecated settotalmass), so a diverging
+    simulation raises one."""
+    code = ("import mujoco\n"
+            "from mtbrl.envs import make_env\n"
             "for name in ('HalfCheetahVel', 'WalkerParam', 'AntDir'):\n"
-            "    make_env(name, seed=0).step(make_env(name, seed=0).action_space.sample())\n")
+            "    make_env(name, seed=0).step(make_env(name, seed=0).action_space.sample())\n"
+            "env = make_env('HalfCheetahVel', seed=0).unwrapped\n"
+            "env.data.qvel[:] = 1e30\n"
+            "mujoco.mj_step(env.model, env.data)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=ENV, capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert list(tmp_path.iterdir()) == []
-    assert "settotalmass" in out.stderr  # the warning itself is not lost: a Python warning
+    assert "settotalmass" not in out.stderr
+    assert "MujocoWarning: MuJoCo: Nan, Inf or huge value" in out.stderr  # not lost: a Python warning
 
 
 # --- items 1 and 2: Ctrl-C, and a second driver on one experiment ----------------------------
@@ -413,7 +422,7 @@ def test_ctrl_c_on_a_sweep_exits_130_and_a_second_driver_is_refused(
     try:
         def running() -> bool:
             try:
-                return any(t["status"] == "RUNNING" and t["epochs_done"] >= 1 for t in
+                return any(t["status"] == "RUNNING" and (t["epochs_done"] or 0) >= 1 for t in
                            pq.read_table(results / "trials.parquet").to_pylist())
             except (OSError, ValueError):
                 return False

@@ -67,7 +67,7 @@ def test_quickstart_preset_evaluates_cheaply_and_often_then_fully():
     assert len(evaluation_tasks(cfg)) == 8
     with pytest.raises(ConfigError, match=r"evaluation.intermediate_report_from must be in 1..evaluation.intermediate_episodes \(2\)"):
         cfg.replace({"evaluation.intermediate_report_from": 3})
-    with pytest.raises(ConfigError, match="evaluation.intermediate_episodes must be >= 1"):
+    with pytest.raises(ConfigError, match="evaluation.intermediate_episodes must be an integer >= 1, got 0"):
         cfg.replace({"evaluation.intermediate_episodes": 0})
 
 

@@ -32,6 +32,7 @@ def write_yaml(path: Path, data: dict) -> Path:
 
 
 TINY = yaml.safe_load((REPO / "tune_configs" / "tiny.yaml").read_text())
+TINY_LR = load_sweep(REPO / "tune_configs" / "tiny.yaml").trials()[0].cfg.distill.lr
 
 
 @pytest.mark.parametrize("change,message", [
@@ -196,14 +197,15 @@ def test_sweep_killed_mid_run_resumes_without_redoing_finished_trials(
 @pytest.mark.timeout(2400)
 def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_logs(
         ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
-    """Two grids (a parameter column that one of them does not set); one trial fails when it
-    builds its method. The sweep finishes the other, then exits 2 naming the failed trial and
+    """Two grids (a parameter column that one of them does not set); one trial fails while it
+    trains (a learning rate that passes validation and diverges to NaN in its first epoch). The
+    sweep finishes the other, then exits 2 naming the failed trial and
     its error line. Rows are Parquet parts; Tune's own logs carry only scalars, and Tune's
     config has one entry per swept dotted key."""
     sweep = write_yaml(tmp_path / "failing.yaml", {
         **{k: v for k, v in TINY.items() if k != "grid"}, "experiment": "failing",
         "grids": [{"method": "full"},
-                  {"method": "single_task_bcq", "stage2.single_task_index": 5}]})
+                  {"method": "neither", "distill.lr": 1.0e+30}]})
     address = ray_session.get_runtime_context().gcs_address
     out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
                           str(tiny_root), "--address", address, "--storage", f"{tmp_path}/tune"],
@@ -211,12 +213,11 @@ def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_l
     assert out.returncode == 2, out.stdout[-2000:] + out.stderr[-3000:]
     failed = load_sweep(sweep).trials()[1].name
     assert f"sweep failing: 1 of 2 trials failed" in out.stderr
-    assert (f"{failed}: ConfigError: stage2.single_task_index must be in 0..1, got 5"
-            in out.stderr), out.stderr[-3000:]
+    assert f"{failed}: TrainingError: NaN in " in out.stderr, out.stderr[-3000:]
     results = tiny_root / "results" / "failing"
     metrics = pd.read_parquet(results / "metrics.parquet")
     assert set(metrics.trial_id) == {load_sweep(sweep).trials()[0].name} and len(metrics) == 4
-    assert set(metrics["stage2.single_task_index"]) == {0}  # the preset's: its grid sets none
+    assert set(metrics["distill.lr"]) == {TINY_LR}  # the preset's: its grid sets none
     trials = pq.read_table(results / "trials.parquet").to_pandas()
     assert dict(zip(trials.trial_id, trials.status))[failed] == "ERROR"
     assert "best_return" not in trials.columns and trials["smoothed_return"].notna().sum() == 1
@@ -226,7 +227,7 @@ def test_failed_trial_makes_the_sweep_fail_naming_it_and_rows_stay_out_of_tune_l
         for line in log.read_text().splitlines():
             result = json.loads(line)
             assert "rows_json" not in result and len(line) < 4000
-            assert {"distill.margin", "method", "stage2.single_task_index"} & set(result["config"])
+            assert {"distill.margin", "method", "distill.lr"} & set(result["config"])
 
 
 @pytest.mark.timeout(2400)

@@ -295,8 +295,8 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     failed = [(name, line) for name, line in grid if line is not None]
     if failed:
         raise TrainingError(f"sweep {spec.experiment}: {len(failed)} of {len(grid)} trials failed "
-                            "(rerun with --resume to retry them):\n" + "\n".join(
-                                f"  {name}: {line}" for name, line in failed))
+                            "(rerun with --resume to retry them): " + "; ".join(
+                                f"{name}: {line}" for name, line in failed))
     return out
 
 

@@ -67,6 +67,9 @@ RANGES: dict[str, Range] = {
     "report_from": COUNT, "max_tasks": COUNT, "imitation_transitions": COUNT,
     "imitation_steps": NON_NEGATIVE_INT, "env_steps": COUNT,
     "num_gpus": NON_NEGATIVE, "gpus_per_worker": NON_NEGATIVE,  # GPUs per Ray task / Train worker
+    # null (None) means "as the full protocol"; a value must be a count
+    "intermediate_episodes": COUNT, "intermediate_report_from": COUNT,
+    "intermediate_max_tasks": COUNT,
 }
 
 

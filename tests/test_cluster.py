@@ -1,6 +1,6 @@
 """A real two-node Ray cluster on this machine: a head with no CPUs (every task and trial runs on
 the worker) and a worker node started from another directory, without PYTHONPATH, in its own
-mount namespace where the repository and the installed package are hidden, so it imports mtbrl
+mount namespace where the checkout's mtbrl/ and any installed copy are hidden, so it imports mtbrl
 only from what the driver ships. tiny.yaml through stages 0-2, a SIGKILL of the driver, a
 resume; then a node that cannot see the workspace stops the sweep at once. And the cluster
 files of docs/cluster/."""
@@ -41,7 +41,7 @@ def _installed_package() -> Path | None:
 
 def _can_unshare() -> bool:
     probe = subprocess.run(["unshare", "--mount", "--propagation", "private", "sh", "-c",
-                            f"mount -t tmpfs none {REPO} && test ! -e {REPO / 'mtbrl'}"],
+                            f"mount -t tmpfs none {REPO / 'mtbrl'} && test ! -e {REPO / 'mtbrl' / '__init__.py'}"],
                            capture_output=True, timeout=30) if shutil.which("unshare") else None
     return probe is not None and probe.returncode == 0
 
@@ -85,7 +85,10 @@ def test_tiny_sweep_on_two_nodes_with_a_worker_that_sees_only_the_workspace(tmp_
     if not _can_unshare():
         pytest.skip("needs `unshare --mount` (root or user namespaces) to hide the checkout "
                     "from the worker node")
-    hidden = [REPO] + [p for p in [_installed_package()] if p and not p.is_relative_to(REPO)]
+    # the package's sources (the checkout's mtbrl/ and any installed copy), not the interpreter:
+    # a fresh clone's .venv lives inside the checkout, and a worker machine has its own Python
+    hidden = [REPO / "mtbrl"] + [p for p in [_installed_package()]
+                                 if p and not p.is_relative_to(REPO / "mtbrl")]
     root, cwds = tmp_path / "workspace", tmp_path / "cwd"
     for d in (root, cwds / "head", cwds / "worker", cwds / "blind"):
         d.mkdir(parents=True)

@@ -83,8 +83,9 @@ def test_every_stage_runs_with_meta_as_the_default_device(meta_default, tmp_path
                                    env_steps=12, eval_every=6, sac=dataclasses.replace(
                                        cfg.transfer.sac, batch_size=4))
     for method in TRANSFER_METHODS:  # Alg. 8-9 and the two references
+        eval_env = make_env(DISTRIBUTION, task=task_set(DISTRIBUTION, "test")[0], horizon=5)
         curve = transfer_run(method, env, transfer, cfg.distill.q_hidden, seed=0,
-                             students=full_policy, device="cpu")
+                             students=full_policy, device="cpu", eval_env=eval_env)
         assert all(np.isfinite(curve["returns"])), method
 
 

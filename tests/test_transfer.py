@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from mtbrl.algos.evaluate import PriorMeanPolicy
+from mtbrl.algos.online import ReplayBuffer
 from mtbrl.algos.policy import Students
 from mtbrl.algos.transfer import METHODS, collect_with_policy, imitate, make_agent, transfer_run
 from mtbrl.config import DistillConfig, SACConfig, TransferConfig
@@ -73,7 +74,8 @@ def test_imitation_fits_the_collected_actions_and_sets_the_target_policy():
 def test_three_methods_share_one_environment_step_axis():
     env = make_env("HalfCheetahVel", horizon=20)
     s = students(env.observation_space.shape[0], env.action_space.shape[0])
-    runs = {m: transfer_run(m, env, tiny_transfer(), Q_HIDDEN, seed=0, students=s) for m in METHODS}
+    runs = {m: transfer_run(m, env, tiny_transfer(), Q_HIDDEN, seed=0, students=s,
+                            eval_env=make_env("HalfCheetahVel", horizon=20)) for m in METHODS}
     axes = {m: r["env_steps"] for m, r in runs.items()}
     assert all(axis == [0, 30, 60] for axis in axes.values()), axes
     assert all(len(r["returns"]) == 3 and np.all(np.isfinite(r["returns"])) for r in runs.values())
@@ -94,3 +96,26 @@ def test_prior_mean_policy_ignores_the_context():
     torch.manual_seed(3)
     b = s.act(np.zeros(OBS, np.float32), torch.zeros(LATENT))
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_evaluations_leave_the_training_interaction_alone(method):
+    """Evaluating (every 10 steps, episodes of 7 steps) does not touch the training episodes:
+    the replay buffer equals that of the same run evaluated only before it starts."""
+    horizon, cfg = 20, tiny_transfer(env_steps=40, eval_every=10)
+    s = students(*_dims(horizon))
+    buffers = []
+    for every in (10, 10**9):
+        env, eval_env = make_env("HalfCheetahVel", horizon=horizon), make_env("HalfCheetahVel", horizon=7)
+        buffer = ReplayBuffer(cfg.env_steps, *_dims(horizon))
+        run = transfer_run(method, env, dataclasses.replace(cfg, eval_every=every), Q_HIDDEN,
+                           seed=0, students=s, eval_env=eval_env, buffer=buffer)
+        assert len(run["env_steps"]) == (5 if every == 10 else 1)
+        buffers.append(buffer.arrays())
+    for name, column in buffers[0].items():
+        np.testing.assert_array_equal(column, buffers[1][name], err_msg=name)
+
+
+def _dims(horizon: int) -> tuple[int, int]:
+    env = make_env("HalfCheetahVel", horizon=horizon)
+    return env.observation_space.shape[0], env.action_space.shape[0]

@@ -24,6 +24,10 @@ from mtbrl.config import TransferConfig
 from mtbrl.nets import adam
 
 METHODS = ("mbml_init", "sac_scratch", "sac_variant")
+# What a curve measures beyond its settings; raised when that changes, so that the curve cache
+# (pipeline/transfer_job.py's curve_key reads it) does not hand back curves of the old code.
+# 2: evaluations on their own env (seed * 10 + 1), not on the training env mid-episode.
+CURVE_VERSION = 2
 
 
 def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
@@ -95,9 +99,15 @@ def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: 
 
 def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple[int, ...],
                  seed: int, students: Students | None = None,
-                 device: torch.device | str = "cpu") -> dict:
+                 device: torch.device | str = "cpu", *, eval_env: gym.Env,
+                 buffer: ReplayBuffer | None = None) -> dict:
     """One learning curve: return (deterministic policy) against environment steps of SAC on
-    `device` (the multi-task policy acts where it is, the CPU after stage 2)."""
+    `device` (the multi-task policy acts where it is, the CPU after stage 2).
+
+    SAC interacts with `env` only; the evaluations run on `eval_env`, a second env of the same
+    task, seeded once with seed * 10 + 1 as the official code's (an evaluation on `env` would cut
+    the training episode it interrupts). `buffer`: the replay buffer to fill (a fresh one by
+    default)."""
     torch.manual_seed(seed)
     generator = torch.Generator("cpu").manual_seed(seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
@@ -115,15 +125,16 @@ def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple
 
     def evaluate(step: int) -> None:
         if step % cfg.eval_every == 0 or step == 0:
-            ret = rollout(env, lambda o: agent.act(o, deterministic=True), cfg.eval_episodes,
-                          seed=seed + 50_000 + step)
+            ret = rollout(eval_env, lambda o: agent.act(o, deterministic=True), cfg.eval_episodes)
             curve_steps.append(step)
             curve_returns.append(float(np.mean(ret)))
             curve_wall.append(time.time() - start)
 
+    eval_env.reset(seed=seed * 10 + 1)  # later resets continue its generator
+    eval_env.action_space.seed(seed * 10 + 1)
     evaluate(0)
     random_steps = 0 if method == "mbml_init" else cfg.random_steps
-    buffer = ReplayBuffer(cfg.env_steps, obs_dim, act_dim)
+    buffer = buffer or ReplayBuffer(cfg.env_steps, obs_dim, act_dim)
     run_sac([env], agent, [buffer], cfg.env_steps, random_steps, 1, cfg.sac.batch_size,
             seeds=[seed], on_step=evaluate, generator=generator)
     return {"method": method, "env_steps": curve_steps, "returns": curve_returns, "wall_s": curve_wall,

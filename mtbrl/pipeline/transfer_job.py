@@ -17,7 +17,7 @@ from pathlib import Path
 
 import ray
 
-from mtbrl.algos.transfer import method_sac_config, transfer_run
+from mtbrl.algos.transfer import CURVE_VERSION, method_sac_config, transfer_run
 from mtbrl.config import ExperimentConfig, stable_hash, to_dict
 from mtbrl.envs import make_env, task_set
 from mtbrl.pipeline import results
@@ -34,9 +34,10 @@ def _transfer_remote(policy, distribution, task, cfg, q_hidden, method, seed, ho
     set_torch_threads()
     import mtbrl.envs  # noqa: F401
 
-    env = make_env(distribution, task=task, horizon=horizon, **env_options)
+    env, eval_env = (make_env(distribution, task=task, horizon=horizon, **env_options)
+                     for _ in range(2))
     return transfer_run(method, env, cfg, q_hidden, seed, students=policy,
-                        device=task_device(device))
+                        device=task_device(device), eval_env=eval_env)
 
 
 def transfer_tasks(cfg: ExperimentConfig) -> list:
@@ -54,6 +55,7 @@ def curve_key(cfg: ExperimentConfig, method: str, task_index: int, policy_key: s
     t = cfg.transfer
     reads = {"distribution": cfg.distribution, "task": transfer_tasks(cfg)[task_index],
              "seed": run_seed(cfg, task_index), "method": method, "horizon": cfg.evaluation.horizon,
+             "version": CURVE_VERSION,
              "env": to_dict(cfg.env),
              "sac": to_dict(method_sac_config(method, t, cfg.distill.q_hidden)),
              "env_steps": t.env_steps, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes}

@@ -214,6 +214,9 @@ class TransferConfig:
     imitation_steps: int = 10_000
     env_steps: int = 200_000
     random_steps: int = 0
+    # transitions of the acting policy (the imitated one for mbml_init, the untrained one for the
+    # references) before the first gradient step: the official min_num_steps_before_training
+    warmup_steps: int = 10_000
     eval_every: int = 5_000
     eval_episodes: int = 1
     max_tasks: int | None = None

@@ -65,7 +65,7 @@ RANGES: dict[str, Range] = {
     "steps_per_epoch": COUNT, "num_workers": NON_NEGATIVE_INT,  # 0: in-process, no Train job
     "cpus_per_worker": COUNT, "single_task_index": NON_NEGATIVE_INT, "episodes": COUNT,
     "report_from": COUNT, "max_tasks": COUNT, "imitation_transitions": COUNT,
-    "imitation_steps": NON_NEGATIVE_INT, "env_steps": COUNT,
+    "imitation_steps": NON_NEGATIVE_INT, "env_steps": COUNT, "warmup_steps": NON_NEGATIVE_INT,
     "num_gpus": NON_NEGATIVE, "gpus_per_worker": NON_NEGATIVE,  # GPUs per Ray task / Train worker
     # null (None) means "as the full protocol"; a value must be a count
     "intermediate_episodes": COUNT, "intermediate_report_from": COUNT,

@@ -80,8 +80,8 @@ def test_every_stage_runs_with_meta_as_the_default_device(meta_default, tmp_path
         algo.load_state_dict(algo.state_dict())
         full_policy = policy if method == "full" else full_policy
     transfer = dataclasses.replace(cfg.transfer, imitation_transitions=12, imitation_steps=2,
-                                   env_steps=12, eval_every=6, sac=dataclasses.replace(
-                                       cfg.transfer.sac, batch_size=4))
+                                   env_steps=12, eval_every=6, warmup_steps=6,
+                                   sac=dataclasses.replace(cfg.transfer.sac, batch_size=4))
     for method in TRANSFER_METHODS:  # Alg. 8-9 and the two references
         eval_env = make_env(DISTRIBUTION, task=task_set(DISTRIBUTION, "test")[0], horizon=5)
         curve = transfer_run(method, env, transfer, cfg.distill.q_hidden, seed=0,

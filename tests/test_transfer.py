@@ -34,7 +34,8 @@ def tiny_transfer(**kw) -> TransferConfig:
     sac = SACConfig(policy_hidden=(16,), q_hidden=Q_HIDDEN, batch_size=16,
                     separate_critic_batches=True, policy_target_rate=0.1)
     return dataclasses.replace(TransferConfig(imitation_transitions=60, imitation_steps=20,
-                                              env_steps=60, eval_every=30, sac=sac), **kw)
+                                              env_steps=60, eval_every=30, warmup_steps=20,
+                                              sac=sac), **kw)
 
 
 def test_mbml_init_starts_both_critics_and_targets_from_q_d():
@@ -119,3 +120,25 @@ def test_evaluations_leave_the_training_interaction_alone(method):
 def _dims(horizon: int) -> tuple[int, int]:
     env = make_env("HalfCheetahVel", horizon=horizon)
     return env.observation_space.shape[0], env.action_space.shape[0]
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_no_gradient_step_before_the_warm_up(method, monkeypatch):
+    """transfer.warmup_steps transitions of the acting policy come before the first update
+    (the official min_num_steps_before_training), then one update per env step."""
+    from mtbrl.algos.sac import SAC
+
+    cfg = tiny_transfer(env_steps=40, warmup_steps=25)
+    obs_dim, act_dim = _dims(20)
+    buffer, sizes = ReplayBuffer(cfg.env_steps, obs_dim, act_dim), []
+    update = SAC.update
+
+    def counted(self, *args, **kw):
+        sizes.append(buffer.size)
+        return update(self, *args, **kw)
+
+    monkeypatch.setattr(SAC, "update", counted)
+    transfer_run(method, make_env("HalfCheetahVel", horizon=20), cfg, Q_HIDDEN, seed=0,
+                 students=students(obs_dim, act_dim), eval_env=make_env("HalfCheetahVel", horizon=20),
+                 buffer=buffer)
+    assert sizes == list(range(25, 41)), sizes

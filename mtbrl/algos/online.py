@@ -79,12 +79,14 @@ def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
             task_indices: list[int] | None = None,
             on_episode: Callable[[int, EpisodeLog], None] | None = None,
             on_step: Callable[[int], None] | None = None,
-            generator: torch.Generator | None = None) -> list[EpisodeLog]:
+            generator: torch.Generator | None = None, warmup_steps: int = 0) -> list[EpisodeLog]:
     """Interact for `steps` steps in each of the M envs, storing every transition in its own
     buffer and updating the M-member `agent` from them (member m learns from buffer m only).
 
     Random actions for the first `random_steps` steps, then the agent's stochastic policy with
     `updates_per_step` gradient steps per environment step (SPEC.md Stage 0; Alg. 9 for transfer).
+    No update before buffer 0 holds `warmup_steps` transitions (rlkit's
+    min_num_steps_before_training, which transfer sets) and a mini-batch's worth.
     `on_episode(m, log)` after every finished episode, `on_step(t)` after each step t = 1..steps.
     """
     m_envs = len(envs)
@@ -121,7 +123,7 @@ def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
                     on_episode(m, log)
                 episode[m], t_ep[m], ep_return[m], sums[m] = episode[m] + 1, 0, 0.0, {}
                 obs[m] = env.reset()[0]
-        if t >= random_steps and buffers[0].size >= batch_size:
+        if t >= random_steps and buffers[0].size >= max(batch_size, warmup_steps):
             for _ in range(updates_per_step):
                 batch2 = _stacked_sample(buffers, batch_size, generator) if second else None
                 agent.update(_stacked_sample(buffers, batch_size, generator), batch2)

@@ -3,7 +3,8 @@
 Alg. 8 collects transitions with the multi-task policy (its context accumulating as in Alg. 5),
 infers z from them and fits a Gaussian policy by maximum likelihood. Alg. 9 then runs SAC with
 both critics initialised from Q_D(., ., z), trained on different mini-batches, and a target
-policy that the acting policy is replaced by after each update (SPEC.md's convention). The
+policy that the acting policy is replaced by after each update (SPEC.md's convention), its first
+gradient step after `warmup_steps` transitions of the acting policy (the official runs' 10K). The
 references: SAC from scratch with the same network sizes, and the "SAC variant" of J.2
 (identically initialised critics on different mini-batches, a target policy, no transfer).
 """
@@ -136,7 +137,7 @@ def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple
     random_steps = 0 if method == "mbml_init" else cfg.random_steps
     buffer = buffer or ReplayBuffer(cfg.env_steps, obs_dim, act_dim)
     run_sac([env], agent, [buffer], cfg.env_steps, random_steps, 1, cfg.sac.batch_size,
-            seeds=[seed], on_step=evaluate, generator=generator)
+            seeds=[seed], on_step=evaluate, generator=generator, warmup_steps=cfg.warmup_steps)
     return {"method": method, "env_steps": curve_steps, "returns": curve_returns, "wall_s": curve_wall,
             "pre_training_env_steps": cfg.imitation_transitions if method == "mbml_init" else 0,
             **extra}

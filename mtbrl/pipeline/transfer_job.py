@@ -58,7 +58,8 @@ def curve_key(cfg: ExperimentConfig, method: str, task_index: int, policy_key: s
              "version": CURVE_VERSION,
              "env": to_dict(cfg.env),
              "sac": to_dict(method_sac_config(method, t, cfg.distill.q_hidden)),
-             "env_steps": t.env_steps, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes}
+             "env_steps": t.env_steps, "eval_every": t.eval_every, "eval_episodes": t.eval_episodes,
+             "warmup_steps": t.warmup_steps}
     if method == "mbml_init":
         reads.update(imitation=[t.imitation_transitions, t.imitation_steps], policy=policy_key)
     else:

@@ -90,6 +90,7 @@ defaults:
     imitation_transitions: 10000
     imitation_steps: 10000
     env_steps: 200000
+    warmup_steps: 10000  # min_num_steps_before_training of the official runs
     eval_every: 5000
     num_gpus: 0.25
     sac:

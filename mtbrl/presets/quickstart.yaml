@@ -42,6 +42,7 @@ defaults:
     imitation_transitions: 5000
     imitation_steps: 2000
     env_steps: 10000
+    warmup_steps: 1000
     eval_every: 2000
     max_tasks: 2
     sac:

@@ -40,6 +40,7 @@ defaults:
     imitation_transitions: 200
     imitation_steps: 50
     env_steps: 300
+    warmup_steps: 50
     eval_every: 100
     eval_episodes: 1
     max_tasks: 1

@@ -142,3 +142,20 @@ def test_no_gradient_step_before_the_warm_up(method, monkeypatch):
                  students=students(obs_dim, act_dim), eval_env=make_env("HalfCheetahVel", horizon=20),
                  buffer=buffer)
     assert sizes == list(range(25, 41)), sizes
+
+
+def test_imitation_maximises_the_gaussian_likelihood_of_the_raw_actions():
+    """Alg. 8 line 5 (the official train_to_imitate): the loss is -log N(a; mu_s, Sigma_s) of
+    the stored action under the pre-tanh Gaussian, finite and moderate where the multi-task
+    policy's actions sit at +-max_action (no atanh of them)."""
+    torch.manual_seed(SEED)
+    agent = make_agent("sac_scratch", OBS, ACT, 1.0, tiny_transfer(), Q_HIDDEN)
+    obs = torch.randn(40, OBS)
+    actions = (torch.rand(40, ACT) * 2 - 1).clamp(-0.9, 0.9)
+    actions[::2, 0] = 1.0  # saturated, as the multi-task policy's often are
+    index = torch.randint(40, (16,), generator=torch.Generator().manual_seed(SEED))
+    with torch.no_grad():
+        mean, std = agent.policy.gaussian(obs[index])
+        expected = -torch.distributions.Normal(mean[0], std[0]).log_prob(actions[index]).sum(-1).mean()
+    curve = imitate(agent, obs, actions, 1, 16, torch.Generator().manual_seed(SEED))
+    assert curve[0] == pytest.approx(expected.item(), rel=1e-5)

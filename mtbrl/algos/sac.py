@@ -55,14 +55,16 @@ class TanhGaussianPolicy(nn.Module):
         log_det = math.log(self.max_action) + 2 * (math.log(2) - u - F.softplus(-2 * u))
         return self.max_action * torch.tanh(u), (log_prob - log_det).sum(-1, keepdim=True)
 
-    def log_prob(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """log pi(action | obs) of given actions (the likelihood of Alg. 8)."""
+    def gaussian_log_likelihood(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log N(action / max_action; mu_s, Sigma_s) under the pre-tanh Gaussian, summed over
+        dims: Alg. 8 line 5, J = -1/2 log|Sigma_s| - 1/2 (a - mu_s)^T Sigma_s^-1 (a - mu_s) + c,
+        as the official train_to_imitate computes it (no atanh of the action, which would send
+        the actions at +-max_action to outliers; max_action is 1 for every env here, so this is
+        the stored action itself)."""
         mean, std = self.gaussian(obs)
-        y = (_lead(action) / self.max_action).clamp(-1 + 1e-6, 1 - 1e-6)
-        u = torch.atanh(y)
-        log_prob = -0.5 * ((u - mean) / std).square() - std.log() - 0.5 * math.log(2 * math.pi)
-        log_det = math.log(self.max_action) + torch.log1p(-y.square())
-        return (log_prob - log_det).sum(-1, keepdim=True)
+        a = _lead(action) / self.max_action
+        log_prob = -0.5 * ((a - mean) / std).square() - std.log() - 0.5 * math.log(2 * math.pi)
+        return log_prob.sum(-1, keepdim=True)
 
 
 class SAC:

@@ -1,12 +1,13 @@
 """Alg. 8-9 and appendix J: SAC on an unseen task, started from the multi-task policy.
 
 Alg. 8 collects transitions with the multi-task policy (its context accumulating as in Alg. 5),
-infers z from them and fits a Gaussian policy by maximum likelihood. Alg. 9 then runs SAC with
-both critics initialised from Q_D(., ., z), trained on different mini-batches, and a target
-policy that the acting policy is replaced by after each update (SPEC.md's convention), its first
-gradient step after `warmup_steps` transitions of the acting policy (the official runs' 10K). The
-references: SAC from scratch with the same network sizes, and the "SAC variant" of J.2
-(identically initialised critics on different mini-batches, a target policy, no transfer).
+infers z from them and fits the policy's pre-tanh Gaussian to the actions by maximum likelihood
+(line 5). Alg. 9 then runs SAC with both critics initialised from Q_D(., ., z), trained on
+different mini-batches, and a target policy that the acting policy is replaced by after each
+update (SPEC.md's convention), its first gradient step after `warmup_steps` transitions of the
+acting policy (the official runs' 10K). The references: SAC from scratch with the same network
+sizes, and the "SAC variant" of J.2 (identically initialised critics on different mini-batches,
+a target policy, no transfer).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ METHODS = ("mbml_init", "sac_scratch", "sac_variant")
 # What a curve measures beyond its settings; raised when that changes, so that the curve cache
 # (pipeline/transfer_job.py's curve_key reads it) does not hand back curves of the old code.
 # 2: evaluations on their own env (seed * 10 + 1), not on the training env mid-episode.
-CURVE_VERSION = 2
+# 3: imitation by the Gaussian likelihood of the raw action (Alg. 8 line 5), not of atanh(a).
+CURVE_VERSION = 3
 
 
 def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
@@ -58,15 +60,16 @@ def collect_with_policy(policy: Students, env: gym.Env, n: int, seed: int):
 
 def imitate(agent: SAC, obs: torch.Tensor, actions: torch.Tensor, steps: int, batch_size: int,
             generator: torch.Generator) -> list[float]:
-    """Alg. 8 lines 2-7: maximise log pi(a|s) of the collected actions; returns the NLL curve.
-    The data moves to the agent's device once; indices are drawn on the generator's (CPU)."""
+    """Alg. 8 lines 2-7: maximise the Gaussian log-likelihood of the collected actions under
+    the policy's pre-tanh (mu_s, Sigma_s) (line 5; `gaussian_log_likelihood`); returns the NLL
+    curve. The data moves to the agent's device once; indices are drawn on the generator's (CPU)."""
     opt = adam(agent.policy.parameters(), agent.cfg.lr)
     obs, actions = obs.to(agent.device), actions.to(agent.device)
     curve = []
     for _ in range(steps):
         index = torch.randint(len(obs), (batch_size,), generator=generator,
                               device=generator.device).to(agent.device)
-        nll = -agent.policy.log_prob(obs[index], actions[index]).mean()
+        nll = -agent.policy.gaussian_log_likelihood(obs[index], actions[index]).mean()
         opt.zero_grad(set_to_none=True)
         nll.backward()
         opt.step()

@@ -63,6 +63,7 @@ def test_paper_preset_equals_spec(name):
     t = cfg.transfer
     assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
     assert t.warmup_steps == 10_000  # SPEC.md "Fidelity": min_num_steps_before_training
+    assert t.eval_every == 1_000  # SPEC.md "Fidelity": the official transfer curves' interval
     assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)
 
 

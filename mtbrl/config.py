@@ -158,6 +158,7 @@ class ContextualBCQConfig:
     vae_hidden: tuple[int, ...] = (1024,) * 7
     actor_hidden: tuple[int, ...] = (1024,) * 8
     context_size: int = 128
+    batch_size: int = 128  # transitions per task per step: the official in_mdp_batch_size
     vae_trains_encoder: bool = False  # Alg. 7 line 14: TD loss only; the code also let the VAE in
 
 

@@ -61,9 +61,9 @@ def distill(variant="full", **cfg_kw):
                        relabeller=Relabeller(ensembles))
 
 
-def contextual():
+def contextual(**cfg_kw):
     cfg = ContextualBCQConfig(critic_hidden=(32,), vae_hidden=(32,), actor_hidden=(32,),
-                              context_size=16)
+                              context_size=16, **cfg_kw)
     torch.manual_seed(SEED)
     return ContextualBCQ(OBS, ACT, 1.0, BCQConfig(batch_size=32, lr=1e-3), cfg, 3, (16,),
                          tiny_batches(), seed=SEED)
@@ -126,6 +126,26 @@ def test_contextual_bcq_encoder_learns_from_the_td_loss():
     algo.train_step()
     moved = [not torch.equal(b, p) for b, p in zip(before, algo.encoder.parameters())]
     assert all(moved), "every encoder tensor is updated by the TD loss of a real train_step"
+
+
+@pytest.mark.parametrize("vae_trains_encoder", [False, True])
+def test_contextual_bcq_draws_its_own_batch_and_steps_the_vae_before_the_critic(
+        vae_trains_encoder, monkeypatch):
+    """contextual_bcq.batch_size per task (the official in_mdp_batch_size), not the teachers'
+    BCQ batch; the critic's loss is computed after the VAE's step, as BCQ does."""
+    algo = contextual(batch_size=24, vae_trains_encoder=vae_trains_encoder)  # teachers' batch: 32
+    sizes, vae_steps, critic_after = [], [], []
+    sample, vae_step, critic_loss = algo.streams.sample, algo.bcq.vae_opt.step, algo.bcq.critic_loss
+    monkeypatch.setattr(algo.streams, "sample", lambda n: sizes.append(n) or sample(n))
+    monkeypatch.setattr(algo.bcq.vae_opt, "step", lambda: vae_steps.append(1) or vae_step())
+    monkeypatch.setattr(algo.bcq, "critic_loss",
+                        lambda *a: critic_after.append(len(vae_steps)) or critic_loss(*a))
+    before = [p.detach().clone() for p in algo.encoder.parameters()]
+    metrics = algo.train_step()
+    assert sizes == [24, 16]  # per task: the mini-batch, then the context
+    assert critic_after == [1] and len(vae_steps) == 1
+    assert all(np.isfinite(v) for v in metrics.values())
+    assert all(not torch.equal(b, p) for b, p in zip(before, algo.encoder.parameters()))
 
 
 def test_full_model_g_and_xi_do_not_push_gradients_into_z():

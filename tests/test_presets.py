@@ -58,6 +58,7 @@ def test_paper_preset_equals_spec(name):
     cb = cfg.contextual_bcq
     assert (cb.critic_hidden, cb.vae_hidden, cb.actor_hidden) == (d.q_hidden, d.g_hidden, d.xi_hidden)
     assert cb.context_size == 128 and cb.vae_trains_encoder is False
+    assert cb.batch_size == 128  # SPEC.md "Fidelity": the official in_mdp_batch_size
     p = cfg.pearl
     assert (p.latent_dim, p.hidden, p.reward_scale, p.lr) == (5, (300, 300, 300), 5.0, 3e-4)
     t = cfg.transfer

@@ -87,9 +87,11 @@ class DataParallel:
         if self.grad_sync is not None:
             self.grad_sync([p.grad for p in params])
 
-    def backward(self, loss: torch.Tensor, params: Iterable[nn.Parameter], scale: float) -> None:
-        """(loss * scale).backward(), then the gradients of `params` averaged over workers."""
-        (loss * scale).backward()
+    def backward(self, loss: torch.Tensor, params: Iterable[nn.Parameter], scale: float,
+                 retain_graph: bool = False) -> None:
+        """(loss * scale).backward(), then the gradients of `params` averaged over workers
+        (`retain_graph`: a later backward goes through part of the same graph)."""
+        (loss * scale).backward(retain_graph=retain_graph)
         self.sync(params)
 
 

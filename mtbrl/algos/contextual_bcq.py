@@ -1,6 +1,9 @@
 """Alg. 7 (Eq. 19-21): Contextual BCQ, the baseline that trains BCQ end to end with the task
 encoder. Every BCQ network reads (s, z); the TD loss also trains the encoder (line 14); the VAE
 loss reaches it only with `vae_trains_encoder` (the official code's choice, off by default).
+Each step draws `batch_size` transitions per task (the official in_mdp_batch_size, 128, its own
+setting, not the teachers' BCQ batch) and, as BCQ, steps the VAE before the critics' TD loss is
+computed (the target's candidates come from the updated VAE), then the perturbation network.
 
 It is the BCQ of algos/bcq.py with cond = (s, z), plus the encoder of nets/context.py.
 """
@@ -72,16 +75,20 @@ class ContextualBCQ(Stage2Base):
     def _stateful(self) -> dict:
         return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
-    def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules) -> None:
-        for opt in opts:
+    def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules,
+              zero: list[torch.optim.Optimizer] | None = None, retain_graph: bool = False) -> None:
+        """Backward `loss` into `modules`' gradients (averaged over workers), then step `opts`;
+        `zero` (default `opts`): the optimisers whose gradients are cleared first."""
+        for opt in opts if zero is None else zero:
             opt.zero_grad(set_to_none=True)
-        self.parallel.backward(loss, [p for m in modules for p in m.parameters()], self.scale)
+        self.parallel.backward(loss, [p for m in modules for p in m.parameters()], self.scale,
+                               retain_graph)
         for opt in opts:
             opt.step()
 
     def train_step(self) -> dict[str, float]:
         bcq, k_l = self.bcq, len(self.local)
-        obs, act, rew, nxt, term = self.streams.sample(bcq.cfg.batch_size)
+        obs, act, rew, nxt, term = self.streams.sample(self.cfg.batch_size)
         context = self.streams.sample(self.cfg.context_size).context()
         noise = self.streams.draw(lambda g: torch.randn(self.encoder.latent_dim, generator=g))
         z = self.encoder(context).rsample(noise)  # line 7, (K_l, L)
@@ -90,10 +97,15 @@ class ContextualBCQ(Stage2Base):
         cond = flat(torch.cat([obs, zz], -1))
         cond_fixed = cond.detach()
         next_cond = flat(torch.cat([nxt, zz.detach()], -1))
-        vae_loss = bcq.vae.loss(cond if self.cfg.vae_trains_encoder else cond_fixed, flat(act))
+        into_encoder = self.cfg.vae_trains_encoder
+        vae_loss = bcq.vae.loss(cond if into_encoder else cond_fixed, flat(act))
+        # the VAE steps first; with into_encoder its gradient on the encoder waits in .grad for
+        # the TD loss's, one encoder step on both (synced once, with the critics')
+        self._step(vae_loss, [bcq.vae_opt], [bcq.vae],
+                   zero=[bcq.vae_opt, self.encoder_opt], retain_graph=into_encoder)
         critic_loss = bcq.critic_loss(cond, flat(act), flat(rew), next_cond, flat(term))  # Eq. 20
-        self._step(vae_loss + critic_loss, [bcq.vae_opt, bcq.critic_opt, self.encoder_opt],
-                   [bcq.vae, bcq.critic, self.encoder])
+        self._step(critic_loss, [bcq.critic_opt, self.encoder_opt], [bcq.critic, self.encoder],
+                   zero=[bcq.critic_opt])
         actor_loss = bcq.actor_loss(cond_fixed)  # Eq. 21
         self._step(actor_loss, [bcq.actor_opt], [bcq.actor])
         bcq.update_targets()

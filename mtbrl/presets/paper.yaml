@@ -68,6 +68,7 @@ defaults:
     vae_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024]
     actor_hidden: [1024, 1024, 1024, 1024, 1024, 1024, 1024, 1024]
     context_size: 128
+    batch_size: 128  # per task per step: the official in_mdp_batch_size
     vae_trains_encoder: false
   pearl:
     latent_dim: 5

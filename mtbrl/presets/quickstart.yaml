@@ -33,6 +33,7 @@ defaults:
     critic_hidden: [128, 128, 128]
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
+    batch_size: 128  # per task per step (the official in_mdp_batch_size)
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
   # A learning curve of 10 points: every 2nd epoch episode 2 of 2 on the 8 test tasks (the
   # context of episode 1 already inferring the task), the full protocol after the last epoch.

@@ -33,6 +33,7 @@ defaults:
     vae_hidden: [64, 64]
     actor_hidden: [64, 64]
     context_size: 32
+    batch_size: 64
   pearl: {latent_dim: 3, hidden: [32, 32], context_size: 32, batch_size: 32}
   stage2: {epochs: 2, steps_per_epoch: 10, eval_every: 1}
   evaluation: {episodes: 3, report_from: 2, horizon: 30, max_tasks: 2}

@@ -3,8 +3,9 @@
 Every tuned number lives in `mtbrl/presets/<preset>.yaml` (a `defaults` block and optional
 per-distribution `distributions:` overrides), over the per-distribution constants of each
 distribution's spec (`mtbrl/envs/spec.py`: Table 9's interactions, the SAC and BCQ lengths, Table 2's
-thresholds); this module only knows the shapes. Unknown keys and wrong types are a
-`ConfigError` naming the file and the dotted key, raised before anything runs.
+thresholds, batch PEARL's context size and KL weight); this module only knows the shapes. Unknown
+keys and wrong types are a `ConfigError` naming the file and the dotted key, raised before anything
+runs.
 """
 
 from __future__ import annotations
@@ -169,6 +170,7 @@ class PEARLConfig:
     latent_dim: int = 5
     hidden: tuple[int, ...] = (300, 300, 300)
     reward_scale: float = 5.0
+    # per distribution in every preset (the spec's pearl_context_size, pearl_kl_weight)
     context_size: int = 128
     kl_weight: float = 0.1
     batch_size: int = 256
@@ -409,7 +411,8 @@ def distribution_constants(distribution: str) -> dict:
     return {"collect": {"interactions": spec.interactions, "sac_steps": spec.sac_steps},
             "teachers": {"bcq": {"steps": spec.bcq_steps}},
             "distill": {"reward_threshold": spec.reward_threshold,
-                        "next_state_threshold": spec.next_state_threshold}}
+                        "next_state_threshold": spec.next_state_threshold},
+            "pearl": {"context_size": spec.pearl_context_size, "kl_weight": spec.pearl_kl_weight}}
 
 
 def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:

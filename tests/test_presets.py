@@ -19,6 +19,9 @@ SAC_STEPS = {"HalfCheetahVel": 60_000, "AntDir": 600_000, "AntGoal": 600_000, "W
 BCQ_STEPS = {"HalfCheetahVel": 50_000, "UmazeGoal-M": 50_000, "AntGoal": 100_000, "WalkerParam": 100_000,
              "AntDir": 125_000, "HumanoidDir-M": 250_000, "HumanoidDir": 125_000}
 # SPEC.md, "Stage 2": reward ensemble thresholds
+# SPEC.md, "Fidelity" (Batch PEARL): num_trans_context; kl_lambda 1.0 for AntGoal, 0.1 elsewhere
+PEARL_CONTEXT = {"HalfCheetahVel": 100, "WalkerParam": 100, "AntDir": 256, "AntGoal": 256,
+                 "HumanoidDir-M": 256, "HumanoidDir": 256, "UmazeGoal-M": 128}
 THRESHOLDS = {"AntDir": 0.1, "AntGoal": 0.1, "WalkerParam": 0.1, "HumanoidDir-M": 0.2, "HumanoidDir": 0.2,
               "HalfCheetahVel": 0.05, "UmazeGoal-M": 0.02}
 
@@ -61,6 +64,8 @@ def test_paper_preset_equals_spec(name):
     assert cb.batch_size == 128  # SPEC.md "Fidelity": the official in_mdp_batch_size
     p = cfg.pearl
     assert (p.latent_dim, p.hidden, p.reward_scale, p.lr) == (5, (300, 300, 300), 5.0, 3e-4)
+    assert p.context_size == PEARL_CONTEXT[name]
+    assert p.kl_weight == (1.0 if name == "AntGoal" else 0.1)
     t = cfg.transfer
     assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
     assert t.warmup_steps == 10_000  # SPEC.md "Fidelity": min_num_steps_before_training
@@ -68,7 +73,7 @@ def test_paper_preset_equals_spec(name):
     assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)
 
 
-CONSTANT_KEYS = ("interactions", "sac_steps", "reward_threshold", "next_state_threshold")
+CONSTANT_KEYS = ("interactions", "sac_steps", "reward_threshold", "next_state_threshold", "kl_weight")
 
 
 @pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])
@@ -85,7 +90,8 @@ def test_presets_change_only_scale(preset):
                 yield from keys(value, f"{path}{key}.")
 
     per_distribution = list(keys(raw.get("distributions")))
-    assert not [k for k in per_distribution if k.split(".")[-1] in CONSTANT_KEYS or k.endswith("bcq.steps")]
+    assert not [k for k in per_distribution if k.split(".")[-1] in CONSTANT_KEYS or k.endswith("bcq.steps")
+                or k.endswith("pearl.context_size")]
     assert not [k for k in keys(raw["defaults"]) if k.endswith("_threshold")]
     for name in DISTRIBUTIONS:
         d = load_preset(preset, name).distill

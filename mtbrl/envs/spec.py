@@ -3,8 +3,9 @@
 Every number here is from SPEC.md's table; ``obs_dim``/``act_dim`` are those of the gymnasium v5 models
 the environments are built on (see ``locomotion.py`` and ``umaze.py``). Each distribution's spec is the
 one place for its per-distribution constants (Table 2's relabelling thresholds, Table 9's interactions,
-the SAC and BCQ training lengths): ``mtbrl.config.load_preset`` puts them under every preset, and a
-preset changes only the scale (the sizes that a smaller machine needs), never these.
+the SAC and BCQ training lengths, batch PEARL's context size and KL weight): ``mtbrl.config.load_preset``
+puts them under every preset, and a preset changes only the scale (the sizes that a smaller machine
+needs), never these.
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ class DistributionSpec:
 
     The per-distribution constants: ``interactions`` (transitions kept per task, Table 9), ``sac_steps``
     (SAC's length), ``bcq_steps`` (the official BCQ length), ``reward_threshold`` and
-    ``next_state_threshold`` (Table 2's sigma thresholds; None where no next-state ensemble exists).
+    ``next_state_threshold`` (Table 2's sigma thresholds; None where no next-state ensemble exists),
+    ``pearl_context_size`` and ``pearl_kl_weight`` (batch PEARL's num_trans_context and kl_lambda in
+    the official configs, SPEC.md "Fidelity").
     """
 
     name: str
@@ -50,11 +53,14 @@ class DistributionSpec:
     bcq_steps: int
     reward_threshold: float
     next_state_threshold: float | None
+    pearl_context_size: int
+    pearl_kl_weight: float
 
 
 def _spec(name: str, cls: str, obs_dim: int, act_dim: int, ctrl_range: float, horizon: int,
           task_form: str, task_meaning: str, *, interactions: int, sac_steps: int, bcq_steps: int,
-          reward_threshold: float, next_state_threshold: float | None = None,
+          reward_threshold: float, pearl_context_size: int, pearl_kl_weight: float = 0.1,
+          next_state_threshold: float | None = None,
           differs_in: str = "reward", splits: tuple[str, ...] = ("train", "test", "ood"),
           module: str = "locomotion") -> DistributionSpec:
     return DistributionSpec(
@@ -63,6 +69,7 @@ def _spec(name: str, cls: str, obs_dim: int, act_dim: int, ctrl_range: float, ho
         entry_point=f"mtbrl.envs.{module}:{cls}", task_form=task_form, task_meaning=task_meaning,
         interactions=interactions, sac_steps=sac_steps, bcq_steps=bcq_steps,
         reward_threshold=reward_threshold, next_state_threshold=next_state_threshold,
+        pearl_context_size=pearl_context_size, pearl_kl_weight=pearl_kl_weight,
     )
 
 
@@ -70,22 +77,28 @@ DISTRIBUTIONS: dict[str, DistributionSpec] = {
     s.name: s
     for s in (
         _spec("HalfCheetahVel", "HalfCheetahVelEnv", 20, 6, 1.0, 1000, "scalar", "target velocity",
-              interactions=60_000, sac_steps=60_000, bcq_steps=50_000, reward_threshold=0.05),
+              interactions=60_000, sac_steps=60_000, bcq_steps=50_000, reward_threshold=0.05,
+              pearl_context_size=100),
         _spec("AntDir", "AntDirEnv", 105, 8, 1.0, 200, "scalar", "direction angle in radians",
-              interactions=200_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.1),
+              interactions=200_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.1,
+              pearl_context_size=256),
         _spec("AntGoal", "AntGoalEnv", 107, 8, 1.0, 200, "xy", "goal position",
-              interactions=300_000, sac_steps=600_000, bcq_steps=100_000, reward_threshold=0.1),
+              interactions=300_000, sac_steps=600_000, bcq_steps=100_000, reward_threshold=0.1,
+              pearl_context_size=256, pearl_kl_weight=1.0),
         _spec("WalkerParam", "WalkerParamEnv", 17, 6, 1.0, 200, "params", "Walker2d model parameters",
               interactions=300_000, sac_steps=400_000, bcq_steps=100_000, reward_threshold=0.1,
-              next_state_threshold=0.2, differs_in="dynamics"),
+              pearl_context_size=100, next_state_threshold=0.2, differs_in="dynamics"),
         _spec("HumanoidDir-M", "HumanoidDirMEnv", 348, 17, 0.4, 200, "scalar", "direction angle in radians",
-              interactions=600_000, sac_steps=600_000, bcq_steps=250_000, reward_threshold=0.2),
-        # the original task (weight 0.25): the official BCQ ran 125K steps, HumanoidDir-M's 250K
+              interactions=600_000, sac_steps=600_000, bcq_steps=250_000, reward_threshold=0.2,
+              pearl_context_size=256),
+        # the original task (weight 0.25): the official BCQ ran 125K steps, HumanoidDir-M's 250K;
+        # batch PEARL's context as HumanoidDir-M's (the official configs name only the -M one)
         _spec("HumanoidDir", "HumanoidDirEnv", 348, 17, 0.4, 200, "scalar", "direction angle in radians",
-              interactions=600_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.2),
+              interactions=600_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.2,
+              pearl_context_size=256),
         _spec("UmazeGoal-M", "UmazeGoalEnv", 4, 2, 1.0, 300, "xy", "goal position",
               interactions=30_000, sac_steps=60_000, bcq_steps=50_000, reward_threshold=0.02,
-              splits=("train", "test"), module="umaze"),
+              pearl_context_size=128, splits=("train", "test"), module="umaze"),
     )
 }
 

@@ -73,9 +73,7 @@ defaults:
   pearl:
     latent_dim: 5
     hidden: [300, 300, 300]
-    reward_scale: 5.0
-    context_size: 128
-    kl_weight: 0.1
+    reward_scale: 5.0  # context_size and kl_weight: per distribution (mtbrl/envs/spec.py)
     batch_size: 256
   stage2:
     epochs: 1000

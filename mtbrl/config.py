@@ -169,12 +169,16 @@ class PEARLConfig:
 
     latent_dim: int = 5
     hidden: tuple[int, ...] = (300, 300, 300)
-    reward_scale: float = 5.0
+    reward_scale: float = 5.0  # with the fixed entropy weight 1 of PEARL's SAC
     # per distribution in every preset (the spec's pearl_context_size, pearl_kl_weight)
     context_size: int = 128
     kl_weight: float = 0.1
     batch_size: int = 256
     lr: float = 3e-4
+    gamma: float = 0.99
+    tau: float = 0.005  # the target V's rate
+    policy_mean_reg: float = 1e-3  # weights of mean(mu^2) and mean(log sigma^2) in the policy loss
+    policy_log_std_reg: float = 1e-3
 
 
 @dataclass(frozen=True)

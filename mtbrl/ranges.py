@@ -62,6 +62,7 @@ RANGES: dict[str, Range] = {
     "context_size": COUNT, "beta": NON_NEGATIVE, "margin": NON_NEGATIVE,
     "reward_threshold": POSITIVE, "next_state_threshold": POSITIVE, "nr_contexts": COUNT,
     "full_context_size": COUNT, "kl_weight": NON_NEGATIVE, "epochs": COUNT,
+    "policy_mean_reg": NON_NEGATIVE, "policy_log_std_reg": NON_NEGATIVE,
     "steps_per_epoch": COUNT, "num_workers": NON_NEGATIVE_INT,  # 0: in-process, no Train job
     "cpus_per_worker": COUNT, "single_task_index": NON_NEGATIVE_INT, "episodes": COUNT,
     "report_from": COUNT, "max_tasks": COUNT, "imitation_transitions": COUNT,

@@ -148,6 +148,39 @@ def test_contextual_bcq_draws_its_own_batch_and_steps_the_vae_before_the_critic(
     assert all(not torch.equal(b, p) for b, p in zip(before, algo.encoder.parameters()))
 
 
+def test_pearl_runs_pearls_sac_two_q_a_value_network_and_its_target():
+    """Batch PEARL's SAC is PEARL's: Q1, Q2 and V with a target V (no target Q, no temperature);
+    Q's target is reward_scale * r + gamma (1 - d) V'(s', z); V' follows V at rate tau; the
+    policy loss carries the 1e-3 regularisers of mu and log sigma."""
+    algo = pearl()
+    sac, cfg = algo.sac, algo.cfg
+    assert (sac.q.members, sac.v.members, sac.v_target.members) == (2, 1, 1)
+    assert not hasattr(sac, "log_alpha") and not hasattr(sac, "critic_target")
+    for p, q in zip(sac.v.parameters(), sac.v_target.parameters()):
+        assert p is not q
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    algo.train_step()  # V and V' apart
+    states = algo.streams.state_dict()
+    context = algo.streams.sample(cfg.context_size).context()  # the draws of train_step
+    batch = algo.streams.sample(cfg.batch_size)
+    noise = algo.streams.draw(lambda g: torch.randn(cfg.latent_dim, generator=g))
+    with torch.no_grad():
+        z = algo.encoder(context).rsample(noise)[:, None].expand(K, cfg.batch_size, -1)
+        flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
+        x, nx = flat(torch.cat([batch.obs, z], -1)), flat(torch.cat([batch.next_obs, z], -1))
+        target = (cfg.reward_scale * flat(batch.reward)
+                  + cfg.gamma * (1 - flat(batch.terminal)) * sac.v_target(nx)[0])
+        expected = sum(((q - target) ** 2).mean() for q in sac.q(x, flat(batch.action)))
+        v_target_before = [p.clone() for p in sac.v_target.parameters()]
+    algo.streams.load_state_dict(states)
+    metrics = algo.train_step()
+    assert metrics["critic_loss"] == pytest.approx(expected.item(), rel=1e-5)
+    for before, v, vt in zip(v_target_before, sac.v.parameters(), sac.v_target.parameters()):
+        torch.testing.assert_close(vt, before.lerp(v, cfg.tau))
+    assert cfg.policy_mean_reg == cfg.policy_log_std_reg == 1e-3 and metrics["policy_reg"] > 0
+    assert metrics["v_loss"] >= 0 and np.isfinite(metrics["policy_loss"])
+
+
 def test_full_model_g_and_xi_do_not_push_gradients_into_z():
     algo = distill("full")
     students = algo.students

@@ -64,6 +64,7 @@ def test_paper_preset_equals_spec(name):
     assert cb.batch_size == 128  # SPEC.md "Fidelity": the official in_mdp_batch_size
     p = cfg.pearl
     assert (p.latent_dim, p.hidden, p.reward_scale, p.lr) == (5, (300, 300, 300), 5.0, 3e-4)
+    assert (p.gamma, p.tau, p.policy_mean_reg, p.policy_log_std_reg) == (0.99, 0.005, 1e-3, 1e-3)
     assert p.context_size == PEARL_CONTEXT[name]
     assert p.kl_weight == (1.0 if name == "AntGoal" else 0.1)
     t = cfg.transfer

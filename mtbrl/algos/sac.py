@@ -1,7 +1,7 @@
 """Soft actor-critic with twin critics, target critics and automatic entropy tuning.
 
-Used three times: Stage 0 collects each task batch with it, batch PEARL (Alg. 6) adds a
-context encoder around it, and transfer (Alg. 9) starts it from the multi-task policy with
+Used twice: Stage 0 collects each task batch with it, and transfer (Alg. 9) starts it from the
+multi-task policy with
 `separate_critic_batches` (each critic its own mini-batch) and a `policy_target_rate`.
 
 `members` independent agents (one per task) can live in one object: every network is a batched
@@ -48,12 +48,20 @@ class TanhGaussianPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
         """(action, log_prob): a reparameterised sample and its log-density (summed over dims)."""
+        action, log_prob, _, _ = self.sample(obs, deterministic)
+        return action, log_prob
+
+    def sample(self, obs: torch.Tensor, deterministic: bool = False):
+        """(action, log_prob, mean, log_std): `forward`'s sample and log-density, and the pre-tanh
+        Gaussian it came from (what PEARL's policy regularisers read)."""
         mean, std = self.gaussian(obs)
         u = mean if deterministic else mean + std * torch.randn_like(mean)
-        log_prob = -0.5 * ((u - mean) / std).square() - std.log() - 0.5 * math.log(2 * math.pi)
+        log_std = std.log()
+        log_prob = -0.5 * ((u - mean) / std).square() - log_std - 0.5 * math.log(2 * math.pi)
         # log |da/du| = log max_action + log(1 - tanh(u)^2), computed stably
         log_det = math.log(self.max_action) + 2 * (math.log(2) - u - F.softplus(-2 * u))
-        return self.max_action * torch.tanh(u), (log_prob - log_det).sum(-1, keepdim=True)
+        return (self.max_action * torch.tanh(u), (log_prob - log_det).sum(-1, keepdim=True),
+                mean, log_std)
 
     def gaussian_log_likelihood(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """log N(action / max_action; mu_s, Sigma_s) under the pre-tanh Gaussian, summed over
@@ -97,7 +105,6 @@ class SAC:
         self.critic_opt = adam(self.critic.parameters(), cfg.lr)
         self.alpha_opt = adam([self.log_alpha], cfg.lr)
         self.steps = 0
-        self.grad_sync = None  # set by data-parallel callers: averages gradients across workers
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -155,27 +162,20 @@ class SAC:
         q = self._q(self.critic, obs, action).min(1).values
         return (self.alpha * logp - q).mean(dim=(1, 2)).sum(), logp
 
-    def _sync(self, params) -> None:
-        if self.grad_sync is not None:
-            self.grad_sync([p.grad for p in params])
-
     def step_critics(self, loss: torch.Tensor) -> None:
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
-        self._sync(self.critic.parameters())
         self.critic_opt.step()
 
-    def step_policy(self, obs: torch.Tensor, scale: float = 1.0) -> dict[str, float]:
+    def step_policy(self, obs: torch.Tensor) -> dict[str, float]:
         """One policy and temperature step, then the target updates (critics, optional policy)."""
         loss, logp = self.policy_loss(obs)
         self.policy_opt.zero_grad(set_to_none=True)
-        (loss * scale).backward()
-        self._sync(self.policy.parameters())
+        loss.backward()
         self.policy_opt.step()
         alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean(dim=(1, 2)).sum()
         self.alpha_opt.zero_grad(set_to_none=True)
-        (alpha_loss * scale).backward()
-        self._sync([self.log_alpha])
+        alpha_loss.backward()
         self.alpha_opt.step()
         soft_update(self.critic_target, self.critic, self.cfg.tau)
         if self.policy_target is not None:  # the acting policy becomes its smoothed target

@@ -75,6 +75,11 @@ defaults:
     hidden: [300, 300, 300]
     reward_scale: 5.0  # context_size and kl_weight: per distribution (mtbrl/envs/spec.py)
     batch_size: 256
+    lr: 3.0e-4
+    gamma: 0.99
+    tau: 0.005
+    policy_mean_reg: 1.0e-3  # PEARL's SAC: fixed entropy weight 1, these two regularisers
+    policy_log_std_reg: 1.0e-3
   stage2:
     epochs: 1000
     steps_per_epoch: 100

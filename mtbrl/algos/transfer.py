@@ -138,7 +138,7 @@ def transfer_run(method: str, env: gym.Env, cfg: TransferConfig, q_hidden: tuple
     eval_env.action_space.seed(seed * 10 + 1)
     evaluate(0)
     random_steps = 0 if method == "mbml_init" else cfg.random_steps
-    buffer = buffer or ReplayBuffer(cfg.env_steps, obs_dim, act_dim)
+    buffer = ReplayBuffer(cfg.env_steps, obs_dim, act_dim) if buffer is None else buffer
     run_sac([env], agent, [buffer], cfg.env_steps, random_steps, 1, cfg.sac.batch_size,
             seeds=[seed], on_step=evaluate, generator=generator, warmup_steps=cfg.warmup_steps)
     return {"method": method, "env_steps": curve_steps, "returns": curve_returns, "wall_s": curve_wall,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -235,7 +236,13 @@ def test_transfer_trials_share_the_policy_and_the_curves_their_settings_share(
         ray_session, tiny_data, tiny_teachers, tiny_root, tmp_path):
     """Two smoothing rates: one trained full model per (distribution, seed), SAC from scratch
     (which no rate changes) run once, the rate-dependent methods once per rate; each trial's
-    final return per transfer method, none averaged over methods."""
+    final return per transfer method, none averaged over methods. A workspace of its own with
+    the session's stages 0-1 copied in: the counts below are this sweep's alone (the notebook
+    tests' tiny_all sweep trains transfer policies and curves in the shared workspace)."""
+    shared, tiny_root = tiny_root, tmp_path / "workspace"
+    shutil.copytree(shared / "data", tiny_root / "data")
+    shutil.copytree(shared / "artifacts", tiny_root / "artifacts",
+                    ignore=shutil.ignore_patterns("transfer_curve"))
     sweep = write_yaml(tmp_path / "rates.yaml", {
         **{k: v for k, v in TINY.items() if k != "grid"}, "experiment": "rates", "kind": "transfer",
         "grid": {"method": "full", "transfer.sac.policy_target_rate": {"grid_search": [0.1, 0.5]}}})

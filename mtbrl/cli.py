@@ -334,9 +334,11 @@ def main(argv: list[str] | None = None) -> int:
         args.func(args)
     except KeyboardInterrupt:
         print(f"mtbrl: interrupted; {resume_hint(args, argv)}", file=sys.stderr)
+        _leave_ray()
         return 130
     except Interrupted as exc:
         print(f"mtbrl: interrupted ({one_line(exc)}); {resume_hint(args, argv)}", file=sys.stderr)
+        _leave_ray()
         return 130
     except Exception as exc:  # noqa: BLE001 - bad input and storage failures: one line
         message = _user_error(exc)
@@ -345,6 +347,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mtbrl: error: {message}", file=sys.stderr)
         return 2
     return 0
+
+
+def _leave_ray() -> None:
+    """Disconnect from Ray before the interpreter exits after Ctrl-C, rather than in its
+    finalisation with the interrupted calls' threads still live (a CI run saw exit -11 there)."""
+    sys.stderr.flush()
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
 
 
 def _user_error(exc: BaseException) -> str | None:

@@ -11,6 +11,9 @@ defaults:
     checkpoint_every: 2000
     tasks_per_worker: 5
     bcq:
+      # lr 1e-3 (the reference implementation's; the paper's 3e-4 is the config default): on one
+      # data seed the 10 teachers' mean return went from -782 to -589 (docs/benchmarks.md)
+      lr: 1.0e-3
       actor_hidden: [64, 64]
       critic_hidden: [64, 64]
       vae_hidden: [128, 128]

@@ -57,19 +57,27 @@ def _storage_reason(exc: BaseException, folder: Path) -> str | None:
 
 
 @contextmanager
+def storage_errors(path: Path) -> Iterator[None]:
+    """An OSError of the storage (full, read-only, too large, ...) in the block becomes one
+    StorageError naming `path`; any other error passes unchanged."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno in STORAGE_ERRNOS:
+            raise storage_error(path, exc.strerror) from None
+        raise
+
+
+@contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it into place only if the block succeeds.
     The file gets the mode a plain `open(path, "w")` would (0666 less the umask), not the 0600
     of the temporary file. A failure of the storage is a StorageError naming `path`."""
     path = Path(path)
-    try:
+    with storage_errors(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         os.close(fd)
-    except OSError as exc:
-        if exc.errno in STORAGE_ERRNOS:
-            raise storage_error(path, exc.strerror) from None
-        raise
     try:
         try:
             yield Path(tmp)
@@ -110,13 +118,9 @@ def exclusive_lock(path: str | Path, what: str) -> Iterator[None]:
     in the file. The kernel drops the lock when the process dies, even by SIGKILL, so a crashed
     holder never blocks the next one. A live holder is a BusyError naming `what` and its pid."""
     path = Path(path)
-    try:
+    with storage_errors(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    except OSError as exc:
-        if exc.errno in STORAGE_ERRNOS:
-            raise storage_error(path, exc.strerror) from None
-        raise
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

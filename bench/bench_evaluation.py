@@ -44,13 +44,13 @@ def main() -> None:
     print(f"evaluated epochs: {evaluated}")
     cheap, full = plan[evaluated[0]], plan[epochs - 1]
     start = time.time()
-    evaluate_policy(policy, cfg, 0, dataclasses.replace(cheap, episodes=1, report_from=1,
-                                                        horizon=10))
+    evaluate_policy(policy, cfg, 0, protocol=dataclasses.replace(cheap, episodes=1,
+                                                                 report_from=1, horizon=10))
     print(f"warm-up (Ray workers start): {time.time() - start:.1f} s")
     seconds = {}
     for name, protocol in (("cheap", cheap), ("full", full)):
         start = time.time()
-        out = evaluate_policy(policy, cfg, 0, protocol)
+        out = evaluate_policy(policy, cfg, 0, protocol=protocol)
         seconds[name] = time.time() - start
         print(f"{name}: {protocol.episodes} episodes (reported {protocol.report_from}-"
               f"{protocol.episodes}) on {len(out)} tasks: {seconds[name]:.1f} s", flush=True)

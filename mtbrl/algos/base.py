@@ -112,6 +112,18 @@ class Stage2Base:
         self.streams = TaskStreams(self.batches, self.local, seed)
         self.steps = 0
 
+    def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules,
+              scale: float = 1.0, zero: list[torch.optim.Optimizer] | None = None,
+              retain_graph: bool = False) -> None:
+        """Backward `loss * scale` into `modules`' gradients (averaged over workers), then step
+        `opts`; `zero` (default `opts`): the optimisers whose gradients are cleared first."""
+        for opt in opts if zero is None else zero:
+            opt.zero_grad(set_to_none=True)
+        self.parallel.backward(loss, [p for m in modules for p in m.parameters()], scale,
+                               retain_graph)
+        for opt in opts:
+            opt.step()
+
     def _stateful(self) -> dict[str, Any]:
         """name -> every object with state_dict / load_state_dict that a checkpoint holds."""
         raise NotImplementedError

@@ -75,17 +75,6 @@ class ContextualBCQ(Stage2Base):
     def _stateful(self) -> dict:
         return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
-    def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules,
-              zero: list[torch.optim.Optimizer] | None = None, retain_graph: bool = False) -> None:
-        """Backward `loss` into `modules`' gradients (averaged over workers), then step `opts`;
-        `zero` (default `opts`): the optimisers whose gradients are cleared first."""
-        for opt in opts if zero is None else zero:
-            opt.zero_grad(set_to_none=True)
-        self.parallel.backward(loss, [p for m in modules for p in m.parameters()], self.scale,
-                               retain_graph)
-        for opt in opts:
-            opt.step()
-
     def train_step(self) -> dict[str, float]:
         bcq, k_l = self.bcq, len(self.local)
         obs, act, rew, nxt, term = self.streams.sample(self.cfg.batch_size)
@@ -101,13 +90,13 @@ class ContextualBCQ(Stage2Base):
         vae_loss = bcq.vae.loss(cond if into_encoder else cond_fixed, flat(act))
         # the VAE steps first; with into_encoder its gradient on the encoder waits in .grad for
         # the TD loss's, one encoder step on both (synced once, with the critics')
-        self._step(vae_loss, [bcq.vae_opt], [bcq.vae],
+        self._step(vae_loss, [bcq.vae_opt], [bcq.vae], self.scale,
                    zero=[bcq.vae_opt, self.encoder_opt], retain_graph=into_encoder)
         critic_loss = bcq.critic_loss(cond, flat(act), flat(rew), next_cond, flat(term))  # Eq. 20
         self._step(critic_loss, [bcq.critic_opt, self.encoder_opt], [bcq.critic, self.encoder],
-                   zero=[bcq.critic_opt])
+                   self.scale, zero=[bcq.critic_opt])
         actor_loss = bcq.actor_loss(cond_fixed)  # Eq. 21
-        self._step(actor_loss, [bcq.actor_opt], [bcq.actor])
+        self._step(actor_loss, [bcq.actor_opt], [bcq.actor], self.scale)
         bcq.update_targets()
         self.steps += 1
         return {"vae_loss": vae_loss.item(), "critic_loss": critic_loss.item(),

@@ -116,15 +116,6 @@ class BatchPEARL(Stage2Base):
     def _stateful(self) -> dict:
         return {"sac": self.sac, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
-    def _step(self, loss: torch.Tensor, opts: list[torch.optim.Optimizer], modules) -> None:
-        for opt in opts:
-            opt.zero_grad(set_to_none=True)
-        loss.backward()
-        for module in modules:
-            self.parallel.sync(module.parameters())
-        for opt in opts:
-            opt.step()
-
     def train_step(self) -> dict[str, float]:
         """One step of PEARL's _take_step order: encoder and Q (Q's loss plus the KL), V, the
         target V, then the policy (on the updated Q)."""

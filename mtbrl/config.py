@@ -292,7 +292,8 @@ def distribution_constants(distribution: str) -> dict:
             "teachers": {"bcq": {"steps": spec.bcq_steps}},
             "distill": {"reward_threshold": spec.reward_threshold,
                         "next_state_threshold": spec.next_state_threshold},
-            "pearl": {"context_size": spec.pearl_context_size, "kl_weight": spec.pearl_kl_weight}}
+            "pearl": {"context_size": spec.pearl_context_size, "kl_weight": spec.pearl_kl_weight},
+            "transfer": {"env_steps": spec.transfer_env_steps}}
 
 
 def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:

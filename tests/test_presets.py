@@ -22,6 +22,10 @@ BCQ_STEPS = {"HalfCheetahVel": 50_000, "UmazeGoal-M": 50_000, "AntGoal": 100_000
 # SPEC.md, "Fidelity" (Batch PEARL): num_trans_context; kl_lambda 1.0 for AntGoal, 0.1 elsewhere
 PEARL_CONTEXT = {"HalfCheetahVel": 100, "WalkerParam": 100, "AntDir": 256, "AntGoal": 256,
                  "HumanoidDir-M": 256, "HumanoidDir": 256, "UmazeGoal-M": 128}
+# SPEC.md, "Fidelity" (Transfer): the official transfer curves' lengths (WalkerParam: 390 epochs of
+# 1K env steps); UmazeGoal-M had none and keeps the paper text's 200K
+TRANSFER_STEPS = {"HalfCheetahVel": 50_000, "AntDir": 350_000, "AntGoal": 350_000, "WalkerParam": 390_000,
+                  "HumanoidDir-M": 350_000, "HumanoidDir": 350_000, "UmazeGoal-M": 200_000}
 THRESHOLDS = {"AntDir": 0.1, "AntGoal": 0.1, "WalkerParam": 0.1, "HumanoidDir-M": 0.2, "HumanoidDir": 0.2,
               "HalfCheetahVel": 0.05, "UmazeGoal-M": 0.02}
 
@@ -71,6 +75,7 @@ def test_paper_preset_equals_spec(name):
     assert t.imitation_transitions == 10_000 and t.sac.q_hidden == (1024,) * 9
     assert t.warmup_steps == 10_000  # SPEC.md "Fidelity": min_num_steps_before_training
     assert t.eval_every == 1_000  # SPEC.md "Fidelity": the official transfer curves' interval
+    assert t.env_steps == TRANSFER_STEPS[name]
     assert (t.sac.tau, t.sac.policy_target_rate, t.sac.separate_critic_batches) == (0.005, 0.1, True)
 
 
@@ -92,7 +97,7 @@ def test_presets_change_only_scale(preset):
 
     per_distribution = list(keys(raw.get("distributions")))
     assert not [k for k in per_distribution if k.split(".")[-1] in CONSTANT_KEYS or k.endswith("bcq.steps")
-                or k.endswith("pearl.context_size")]
+                or k.endswith("pearl.context_size") or k.endswith("transfer.env_steps")]
     assert not [k for k in keys(raw["defaults"]) if k.endswith("_threshold")]
     for name in DISTRIBUTIONS:
         d = load_preset(preset, name).distill

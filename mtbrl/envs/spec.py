@@ -33,7 +33,10 @@ class DistributionSpec:
     (SAC's length), ``bcq_steps`` (the official BCQ length), ``reward_threshold`` and
     ``next_state_threshold`` (Table 2's sigma thresholds; None where no next-state ensemble exists),
     ``pearl_context_size`` and ``pearl_kl_weight`` (batch PEARL's num_trans_context and kl_lambda in
-    the official configs, SPEC.md "Fidelity").
+    the official configs, SPEC.md "Fidelity"), ``transfer_env_steps`` (the length of the official
+    transfer curves, figure 13: 350K env steps for Ant and Humanoid, 390 epochs of 1K env steps for
+    WalkerParam, 50K for HalfCheetahVel; UmazeGoal-M had no transfer run and keeps the 200K of the
+    paper's text).
     """
 
     name: str
@@ -55,11 +58,13 @@ class DistributionSpec:
     next_state_threshold: float | None
     pearl_context_size: int
     pearl_kl_weight: float
+    transfer_env_steps: int
 
 
 def _spec(name: str, cls: str, obs_dim: int, act_dim: int, ctrl_range: float, horizon: int,
           task_form: str, task_meaning: str, *, interactions: int, sac_steps: int, bcq_steps: int,
-          reward_threshold: float, pearl_context_size: int, pearl_kl_weight: float = 0.1,
+          reward_threshold: float, pearl_context_size: int, transfer_env_steps: int,
+          pearl_kl_weight: float = 0.1,
           next_state_threshold: float | None = None,
           differs_in: str = "reward", splits: tuple[str, ...] = ("train", "test", "ood"),
           module: str = "locomotion") -> DistributionSpec:
@@ -70,6 +75,7 @@ def _spec(name: str, cls: str, obs_dim: int, act_dim: int, ctrl_range: float, ho
         interactions=interactions, sac_steps=sac_steps, bcq_steps=bcq_steps,
         reward_threshold=reward_threshold, next_state_threshold=next_state_threshold,
         pearl_context_size=pearl_context_size, pearl_kl_weight=pearl_kl_weight,
+        transfer_env_steps=transfer_env_steps,
     )
 
 
@@ -78,27 +84,29 @@ DISTRIBUTIONS: dict[str, DistributionSpec] = {
     for s in (
         _spec("HalfCheetahVel", "HalfCheetahVelEnv", 20, 6, 1.0, 1000, "scalar", "target velocity",
               interactions=60_000, sac_steps=60_000, bcq_steps=50_000, reward_threshold=0.05,
-              pearl_context_size=100),
+              pearl_context_size=100, transfer_env_steps=50_000),
         _spec("AntDir", "AntDirEnv", 105, 8, 1.0, 200, "scalar", "direction angle in radians",
               interactions=200_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.1,
-              pearl_context_size=256),
+              pearl_context_size=256, transfer_env_steps=350_000),
         _spec("AntGoal", "AntGoalEnv", 107, 8, 1.0, 200, "xy", "goal position",
               interactions=300_000, sac_steps=600_000, bcq_steps=100_000, reward_threshold=0.1,
-              pearl_context_size=256, pearl_kl_weight=1.0),
+              pearl_context_size=256, transfer_env_steps=350_000, pearl_kl_weight=1.0),
         _spec("WalkerParam", "WalkerParamEnv", 17, 6, 1.0, 200, "params", "Walker2d model parameters",
               interactions=300_000, sac_steps=400_000, bcq_steps=100_000, reward_threshold=0.1,
-              pearl_context_size=100, next_state_threshold=0.2, differs_in="dynamics"),
+              pearl_context_size=100, transfer_env_steps=390_000, next_state_threshold=0.2,
+              differs_in="dynamics"),
         _spec("HumanoidDir-M", "HumanoidDirMEnv", 348, 17, 0.4, 200, "scalar", "direction angle in radians",
               interactions=600_000, sac_steps=600_000, bcq_steps=250_000, reward_threshold=0.2,
-              pearl_context_size=256),
+              pearl_context_size=256, transfer_env_steps=350_000),
         # the original task (weight 0.25): the official BCQ ran 125K steps, HumanoidDir-M's 250K;
         # batch PEARL's context as HumanoidDir-M's (the official configs name only the -M one)
         _spec("HumanoidDir", "HumanoidDirEnv", 348, 17, 0.4, 200, "scalar", "direction angle in radians",
               interactions=600_000, sac_steps=600_000, bcq_steps=125_000, reward_threshold=0.2,
-              pearl_context_size=256),
+              pearl_context_size=256, transfer_env_steps=350_000),
         _spec("UmazeGoal-M", "UmazeGoalEnv", 4, 2, 1.0, 300, "xy", "goal position",
               interactions=30_000, sac_steps=60_000, bcq_steps=50_000, reward_threshold=0.02,
-              pearl_context_size=128, splits=("train", "test"), module="umaze"),
+              pearl_context_size=128, transfer_env_steps=200_000, splits=("train", "test"),
+              module="umaze"),
     )
 }
 

@@ -93,7 +93,6 @@ defaults:
   transfer:
     imitation_transitions: 10000
     imitation_steps: 10000
-    env_steps: 200000
     warmup_steps: 10000  # min_num_steps_before_training of the official runs
     eval_every: 1000  # the official transfer curves: one evaluation per 1K env steps, unsmoothed
     num_gpus: 0.25

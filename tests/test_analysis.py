@@ -218,8 +218,9 @@ def test_figure_with_absent_methods_raises_naming_them(tmp_path):
     assert not list(tmp_path.glob("*.png"))  # never an incomplete figure
     made = make_figures(rows, tmp_path)  # reports, does not raise
     assert set(made.skipped) == {"main_comparison", "ablations", "quickstart", "triplet_margin",
-                                 "reward_ensemble", "transfer", "runtime"}
+                                 "reward_ensemble", "transfer", "single_task_bcq", "runtime"}
     assert "pearl" in made.skipped["main_comparison"]
+    assert "runs of single_task_bcq and transfer runs of sac_scratch" in made.skipped["single_task_bcq"]
 
 
 def test_figure_files_legend_and_axis_labels(tmp_path):
@@ -278,7 +279,7 @@ def test_plot_command(tmp_path, capsys):
     with pytest.raises(DataError, match="no figure could be drawn"):  # nothing drawn: exit 2
         plot([str(results)])
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 7 and all(": skipped: " in line for line in lines)
+    assert len(lines) == 8 and all(": skipped: " in line for line in lines)
     assert lines[-1].startswith("runtime: skipped: ") and "trials.parquet" in lines[-1]
 
 
@@ -310,9 +311,12 @@ EXPECTED = {  # notebook -> {figure: curve values}
     "triplet_margin": {"triplet_margin": [0.0, 2.0, 4.0, 8.0]},
     "transfer": {"reward_ensemble": [True, False],
                  "transfer": ["mbml_init", "sac_scratch", "sac_variant"]},
+    "single_task_bcq": {"single_task_bcq": ["single_task_bcq", "sac_scratch"]},
     "runtime": {},
 }
-LABELS = {"main_comparison": ["full model", "Contextual BCQ", "PEARL"],
+LABELS = {"single_task_bcq": ["single-task BCQ (one training task's teacher)",
+                             "SAC trained on each test task"],
+          "main_comparison": ["full model", "Contextual BCQ", "PEARL"],
           "ablations": ["full model", "no transition relabelling", "no triplet loss", "neither"],
           "triplet_margin": ["m = 0", "m = 2", "m = 4", "m = 8"],
           "reward_ensemble": ["with reward ensemble", "one reward network"],
@@ -346,9 +350,19 @@ def test_notebook_runs_on_a_real_sweep(notebook, tiny_all_results, tmp_path, mon
         table = pd.read_csv(out / "runtime.csv")
         stage2 = table[table["kind"] == "stage2"]
         assert list(stage2["method"]) == ["full", "contextual_bcq", "pearl", "no_relabelling",
-                                          "no_triplet", "neither"]
+                                          "no_triplet", "neither", "single_task_bcq"]
         assert (stage2["wall_h"] > 0).all() and (stage2["total_h"] > stage2["wall_h"]).all()
         assert "Table 10" in (out / "runtime.md").read_text()
+
+
+def test_transfer_trial_without_mbml_init_trains_no_policy(tiny_all_results):
+    """Appendix G's SAC per test task reads no policy: its transfer trial trains none."""
+    rows = load_results(tiny_all_results)
+    sac_only = rows[(rows["kind"] == "transfer") & rows["params"].str.contains('"transfer.methods"')]
+    assert set(sac_only["method"]) == {"sac_scratch"}
+    assert all("policy" not in json.loads(h) for h in sac_only["artifact_hashes"])
+    others = rows[(rows["kind"] == "transfer") & ~rows["params"].str.contains('"transfer.methods"')]
+    assert all("policy" in json.loads(h) for h in others["artifact_hashes"])
 
 
 def test_plot_command_on_a_real_sweep(tiny_all_results, tmp_path, capsys):
@@ -373,3 +387,15 @@ def test_plot_command_on_a_real_sweep(tiny_all_results, tmp_path, capsys):
             lambda p: set(json.loads(p)) == {"distribution", "seed", "data_seed", "method"}))]
         last = runs[runs["epoch"] == runs["epoch"].max()]["return"].mean()
         assert legend["last"][f"HalfCheetahVel/{method}"] == pytest.approx(last)
+    # appendix G: the teacher of training task 0 on each test task against SAC trained on each
+    assert lines["single_task_bcq"] == str(tmp_path / "single_task_bcq.png")
+    legend = json.loads((tmp_path / "single_task_bcq.legend.json").read_text())
+    drawn = {(r["bar"], r["task_index"]): r["mean"] for r in legend["per_task"]}
+    teacher = stage2[stage2["method"] == "single_task_bcq"].groupby("task_index")["return"].mean()
+    sac = rows[(rows["kind"] == "transfer") & (rows["method"] == "sac_scratch")]
+    sac = sac[sac["env_steps"] == sac["env_steps"].max()].groupby("task_index")["return"].mean()
+    assert len(teacher) == 2 and len(sac) == 1  # tiny transfer runs 1 test task: compare on it
+    assert drawn == pytest.approx({**{("single_task_bcq", i): teacher[i] for i in sac.index},
+                                   **{("sac_scratch", i): v for i, v in sac.items()}})
+    assert [r["policy"] for r in legend["summary"]] == ["single-task BCQ (one training task's teacher)",
+                                                       "SAC trained on each test task"]

@@ -1,4 +1,4 @@
-# Every run a figure needs, at the tiny preset, two epochs each (the notebooks' test data).
+# Every run a figure needs (appendix G's included), at the tiny preset, two epochs each (the notebooks' test data).
 experiment: tiny_all
 description: all methods, ablations, margins and transfer runs on 2 tiny tasks
 distributions: [HalfCheetahVel]
@@ -13,3 +13,7 @@ grids:
   - kind: transfer
     method: full
     teachers.reward_ensemble.members: {grid_search: [4, 1]}
+  - method: single_task_bcq  # appendix G: the teacher of training task 0 on the test tasks
+  - kind: transfer  # ... against SAC trained on each test task (its curves shared with the above)
+    method: single_task_bcq
+    transfer.methods: [sac_scratch]

@@ -1,5 +1,5 @@
 """Results analysis: load results tables, aggregate learning curves over seeds, draw the
-paper's figures (Fig. 4, 6, 11, 12, 13) and Table 10. Imports neither Ray nor Torch's trainers;
+paper's figures (Fig. 4, 6, 11, 12, 13, appendix G) and Table 10. Imports neither Ray nor Torch's trainers;
 the submodules load on first use, so `mtbrl --help` stays fast."""
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ _EXPORTS = {
                 "main_comparison",
                 "make_figures",
                 "plot_figure", "reward_ensemble", "runtime", "transfer", "triplet_margin"),
+    "single_task": ("plot_single_task", "single_task_table"),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE)

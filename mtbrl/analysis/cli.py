@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-NAMES = "main_comparison, ablations, quickstart, triplet_margin, reward_ensemble, transfer, runtime"
+NAMES = ("main_comparison, ablations, quickstart, triplet_margin, reward_ensemble, transfer, "
+         "single_task_bcq, runtime")
 
 
 def add_plot_parser(subparsers) -> argparse.ArgumentParser:
@@ -50,6 +51,11 @@ def cmd_plot(args) -> None:
     smoothing = {"window": args.window or None, "include_current": not args.exclude_current}
     if args.figure == "runtime":
         print(runtime(args.results_dir, out)[0])
+    elif args.figure == "single_task_bcq":
+        from mtbrl.analysis.load import load_results
+        from mtbrl.analysis.single_task import plot_single_task
+
+        print(plot_single_task(load_results(args.results_dir), out, args.results_dir))
     elif args.figure:
         print(plot_figure(args.figure, args.results_dir, out, **smoothing)[0])
     else:

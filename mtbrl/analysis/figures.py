@@ -96,7 +96,7 @@ SPECS = {s.name: s for s in (
          ("mbml_init", "sac_scratch", "sac_variant"), ("mbml_init", "sac_scratch", "sac_variant"),
          TRANSFER_VARIES, {"reward_ensemble": (True,), "ablation": ("none",)}),
 )}
-FIGURES = (*SPECS, "runtime")
+FIGURES = (*SPECS, "single_task_bcq", "runtime")  # appendix G: analysis/single_task.py
 
 
 class Made(dict):
@@ -336,7 +336,11 @@ def make_figures(results, out_dir: str | Path, names=None, window: int | str | N
     made = Made()
     for name in names:
         try:
-            if name != "runtime":
+            if name == "single_task_bcq":
+                from mtbrl.analysis.single_task import plot_single_task
+
+                made[name] = plot_single_task(rows, out_dir, folder)
+            elif name != "runtime":
                 made[name] = _plot(name, rows, folder, out_dir, window, include_current, None,
                                    None, None)[0]
             elif folder is None:

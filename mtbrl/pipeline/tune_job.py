@@ -112,20 +112,25 @@ def trial_fn(config: dict, plan: Plan) -> None:
 
 def _transfer_trial(trial: Trial, plan: Plan, stages) -> None:
     """The full model of the trial's stage-2 settings (trained once for every trial that shares
-    them), then every transfer method on every test task; curves are cached by what they read."""
+    them), then every transfer method on every test task; curves are cached by what they read.
+    Without `mbml_init` among transfer.methods nothing reads a policy and none is trained (appendix
+    G's SAC per test task)."""
     from mtbrl.pipeline.train_job import POLICY_FILE, load_policy, run_stage2
     from mtbrl.pipeline.transfer_job import final_returns, locked, run_transfer
 
     cfg, root = trial.cfg, Path(plan.root)
-    policy_cfg = cfg if cfg.method == "full" else cfg.replace({"method": "full"})
-    key = policy_cfg.section_hash(*results.STAGE2_SECTIONS)
-    policy_dir = root / "runs" / "policies" / f"{cfg.distribution}-full-seed{cfg.seed}-{key}"
-    with locked(policy_dir / ".lock"):
-        if not (policy_dir / POLICY_FILE).exists():
-            run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
+    key = policy = None
+    hashes = {"data": stages.data_dir.name}
+    if "mbml_init" in cfg.transfer.methods:
+        policy_cfg = cfg if cfg.method == "full" else cfg.replace({"method": "full"})
+        key = policy_cfg.section_hash(*results.STAGE2_SECTIONS)
+        policy_dir = root / "runs" / "policies" / f"{cfg.distribution}-full-seed{cfg.seed}-{key}"
+        with locked(policy_dir / ".lock"):
+            if not (policy_dir / POLICY_FILE).exists():
+                run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
+        policy, hashes["policy"] = load_policy(policy_dir), key
     ident = results.identity(cfg, plan.experiment, trial.name, trial.params,
-                             (stages.stage0_s, stages.stage1_s),
-                             {"data": stages.data_dir.name, "policy": key}, plan.settings)
+                             (stages.stage0_s, stages.stage1_s), hashes, plan.settings)
     writer = results.ResultsWriter(plan.table, trial.name, results.results_schema(plan.settings),
                                    flush_units=1).start()
 
@@ -133,7 +138,7 @@ def _transfer_trial(trial: Trial, plan: Plan, stages) -> None:
         tune.report({"curves_done": done, "curves": total,
                      **{f"return_{m}": v for m, v in final_returns(rows).items()}})
 
-    run_transfer(cfg, load_policy(policy_dir), writer, ident, show=False, store=root,
+    run_transfer(cfg, policy, writer, ident, show=False, store=root,
                  policy_key=key, on_curve=report, gpus=0)  # the bundles hold no GPU for them
 
 

@@ -271,6 +271,40 @@ def test_transfer_trials_share_the_policy_and_the_curves_their_settings_share(
             assert value == pytest.approx(rows[rows.env_steps == rows.env_steps.max()]["return"].mean())
 
 
+def test_a_transfer_trial_reuses_the_policy_a_stage2_trial_trained(tmp_path):
+    """The full model a transfer trial needs is found among the workspace's finished stage-2 runs
+    by its stage-2 settings (seed included), not by folder name; unfinished runs and other
+    settings are passed over, and the copy says where it came from."""
+    import torch
+
+    from mtbrl.config import dump_yaml, load_preset
+    from mtbrl.pipeline.results import STAGE2_SECTIONS
+    from mtbrl.pipeline.tune_job import copy_policy, finished_policy
+
+    cfg = load_preset("tiny", "HalfCheetahVel")
+    key = cfg.section_hash(*STAGE2_SECTIONS)
+
+    def run(folder: str, config, finished: bool = True) -> Path:
+        path = tmp_path / "runs" / folder
+        path.mkdir(parents=True)
+        (path / "config.yaml").write_text(dump_yaml(config))
+        if finished:
+            torch.save({"weights": torch.arange(3.0)}, path / "policy.pt")
+        return path
+
+    assert finished_policy(tmp_path, key) is None
+    run("sweeps/a/HalfCheetahVel-full-seed0-unfinished", cfg, finished=False)
+    run("sweeps/a/HalfCheetahVel-full-seed0-other", cfg.replace({"seed": 1}))
+    run("sweeps/a/HalfCheetahVel-full-seed0-lr", cfg.replace({"distill.lr": 1e-2}))
+    assert finished_policy(tmp_path, key) is None
+    done = run("sweeps/b/any-name", cfg)
+    assert finished_policy(tmp_path, key) == done
+    copy_policy(done, tmp_path / "runs" / "policies" / "p")
+    copied = tmp_path / "runs" / "policies" / "p"
+    assert torch.load(copied / "policy.pt")["weights"].tolist() == [0.0, 1.0, 2.0]
+    assert (copied / "source.txt").read_text().strip() == str(done)
+
+
 def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_path):
     """A trial's bundle plus children_per_trial 1-CPU bundles; evaluation and transfer tasks
     take 1 CPU each, so they run in those bundles, never at 0 CPUs beside the reservation."""

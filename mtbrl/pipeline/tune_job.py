@@ -127,7 +127,11 @@ def _transfer_trial(trial: Trial, plan: Plan, stages) -> None:
         policy_dir = root / "runs" / "policies" / f"{cfg.distribution}-full-seed{cfg.seed}-{key}"
         with locked(policy_dir / ".lock"):
             if not (policy_dir / POLICY_FILE).exists():
-                run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
+                source = finished_policy(root, key)
+                if source is not None:  # a stage-2 trial already trained this very policy
+                    copy_policy(source, policy_dir)
+                else:
+                    run_stage2(policy_cfg, root, policy_dir, stages, in_process=True, show=False)
         policy, hashes["policy"] = load_policy(policy_dir), key
     ident = results.identity(cfg, plan.experiment, trial.name, trial.params,
                              (stages.stage0_s, stages.stage1_s), hashes, plan.settings)
@@ -140,6 +144,43 @@ def _transfer_trial(trial: Trial, plan: Plan, stages) -> None:
 
     run_transfer(cfg, policy, writer, ident, show=False, store=root,
                  policy_key=key, on_curve=report, gpus=0)  # the bundles hold no GPU for them
+
+
+def finished_policy(root: Path, key: str) -> Path | None:
+    """A finished stage-2 run in the workspace (a sweep trial's folder, runs/sweeps/EXP/TRIAL, or
+    one of runs/DISTRIBUTION/RUN and runs/policies/NAME) whose exported policy was trained with
+    stage-2 settings hashing to `key`: the policy a transfer trial of those settings would train
+    (same seeds, same code), so it is reused rather than trained again. Folders whose config
+    does not load (another version's) are passed over."""
+    from mtbrl.config import load_yaml
+    from mtbrl.errors import MtbrlError
+    from mtbrl.pipeline.train_job import POLICY_FILE
+
+    runs = Path(root) / "runs"
+    for policy in sorted([*runs.glob(f"sweeps/*/*/{POLICY_FILE}"), *runs.glob(f"*/*/{POLICY_FILE}")]):
+        config = policy.parent / "config.yaml"
+        try:
+            cfg = load_yaml(config) if config.is_file() else None
+        except MtbrlError:
+            continue
+        if cfg is not None and cfg.section_hash(*results.STAGE2_SECTIONS) == key:
+            return policy.parent
+    return None
+
+
+def copy_policy(source: Path, policy_dir: Path) -> None:
+    """The policy and config of the finished run `source` into `policy_dir` (each atomically),
+    with `source.txt` naming where they came from."""
+    import shutil
+
+    from mtbrl.fileio import atomic_path, write_atomic_text
+    from mtbrl.pipeline.train_job import POLICY_FILE
+
+    policy_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("config.yaml", POLICY_FILE):  # the policy last: its presence means finished
+        with atomic_path(policy_dir / name) as tmp:
+            shutil.copyfile(source / name, tmp)
+    write_atomic_text(policy_dir / "source.txt", f"{source}\n")
 
 
 TRIAL_SCHEMA = pa.schema([

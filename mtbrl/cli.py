@@ -143,7 +143,7 @@ def cmd_status(args) -> None:
 def cmd_quickstart(args) -> None:
     from mtbrl.pipeline.quickstart import run_quickstart
 
-    run_quickstart(_root(args), args.sweep, address=args.address)
+    run_quickstart(_root(args), args.sweep, address=args.address, distribution=args.distribution)
 
 
 def cmd_evaluate(args) -> None:
@@ -273,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("quickstart", help="HalfCheetahVel end to end: data, teachers, the full "
                                           "model and two comparisons, figures, a final table")
     p.add_argument("--sweep", default="tune_configs/quickstart.yaml")
+    p.add_argument("--distribution", "-d", help="run the quickstart sweep on this distribution "
+                                                "instead (results/quickstart-NAME)")
     p.add_argument("--root", help="workspace folder (default $MTBRL_HOME or .)")
     p.add_argument("--address", help="Ray cluster address (default: a local cluster)")
     p.set_defaults(func=cmd_quickstart)

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from mtbrl.config import load_preset
-from mtbrl.errors import ConfigError
+from mtbrl.errors import ConfigError, TaskError
 from mtbrl.pipeline.quickstart import final_table, reference_returns, run_quickstart
 from mtbrl.pipeline.tune_job import TRIAL_STARTS
 
@@ -117,6 +117,31 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     assert again == table
     assert {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")} == starts, \
         "the second run resumed: no trial started again"
+
+
+def test_quickstart_on_another_distribution(ray_session, tmp_path, capsys):
+    """`mtbrl quickstart --distribution UmazeGoal-M`: the same sweep, stages 0-1 made for that
+    distribution, its own results folder, the figure and table of its test tasks."""
+    sweep = tmp_path / "qs.yaml"
+    sweep.write_text(yaml.safe_dump({
+        "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
+        "set": {"stage2.epochs": 1},
+        "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
+    root = tmp_path / "workspace"
+    table = run_quickstart(root, sweep, distribution="UmazeGoal-M")
+    out = capsys.readouterr().out
+    assert "[1/4] stages 0-1: SAC data collection and BCQ teachers for UmazeGoal-M" in out
+    assert "[4/4] test returns on UmazeGoal-M's test tasks" in out
+    results = root / "results" / "qs_tiny-UmazeGoal-M"
+    assert (results / "final_table.md").read_text() == table + "\n"
+    legend = json.loads((results / "figures" / "quickstart.legend.json").read_text())
+    assert legend["distributions"] == ["UmazeGoal-M"]
+    derived = yaml.safe_load((root / "runs" / "quickstart" / "qs_tiny-UmazeGoal-M.yaml").read_text())
+    assert derived["distributions"] == ["UmazeGoal-M"] and derived["grid"] == yaml.safe_load(
+        sweep.read_text())["grid"]
+    assert [p.name for p in (root / "data").iterdir()][0].startswith("UmazeGoal-M-")
+    with pytest.raises(TaskError, match="unknown distribution 'Cheetah'"):
+        run_quickstart(root, sweep, distribution="Cheetah")
 
 
 def test_quickstart_names_a_missing_sweep_file(tmp_path):

@@ -1,4 +1,4 @@
-"""`mtbrl quickstart`: HalfCheetahVel end to end on one machine — collect, teachers, the full
+"""`mtbrl quickstart`: HalfCheetahVel (or `--distribution NAME`) end to end on one machine — collect, teachers, the full
 model and two comparisons (Contextual BCQ, `neither`), evaluation on the test tasks, Parquet
 results, the figures — with a line per stage and a final table. Rerunning it resumes."""
 
@@ -13,7 +13,8 @@ from mtbrl.errors import ConfigError
 from mtbrl.fileio import write_atomic_text
 from mtbrl.pipeline.references import POLICIES, ensure_references, reference_returns
 
-__all__ = ["final_table", "reference_returns", "run_quickstart", "table_references"]
+__all__ = ["distribution_sweep", "final_table", "reference_returns", "run_quickstart",
+           "table_references"]
 
 
 def final_table(metrics, references: dict[str, list[float]]) -> str:
@@ -47,7 +48,34 @@ def table_references(folder: str | Path, metrics) -> dict[str, list[float]]:
     return {POLICIES[p]: refs.loc[refs["policy"] == p, "return"].tolist() for p in POLICIES}
 
 
-def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None) -> str:
+def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path) -> Path:
+    """The sweep file to run: `sweep_file` itself, or for another distribution a copy of it with
+    that distribution and the experiment 'EXPERIMENT-DISTRIBUTION' (its own results folder),
+    written atomically under root/runs/quickstart/ (where `mtbrl resume` finds it again)."""
+    import yaml
+
+    from mtbrl.configio import read_yaml
+    from mtbrl.envs import get_distribution
+    from mtbrl.pipeline.sweep import load_sweep
+
+    spec = load_sweep(sweep_file)
+    if distribution is None or spec.distributions == [distribution]:
+        return sweep_file
+    get_distribution(distribution)  # an unknown name: one line listing the known ones
+    raw = {k: v for k, v in read_yaml(sweep_file, "sweep").items() if k != "distribution"}
+    raw.update(experiment=f"{spec.experiment}-{distribution}", distributions=[distribution])
+    raw["description"] = f"{raw.get('description', spec.experiment)} (on {distribution})"
+    path = root / "runs" / "quickstart" / f"{raw['experiment']}.yaml"
+    write_atomic_text(path, f"# made by `mtbrl quickstart --distribution {distribution}` from "
+                            f"{sweep_file}\n" + yaml.safe_dump(raw, sort_keys=False))
+    load_sweep(path)
+    return path
+
+
+def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None,
+                   distribution: str | None = None) -> str:
+    """The quickstart sweep end to end with a line per stage and the final table; `distribution`
+    runs the same sweep on another distribution (results/EXPERIMENT-DISTRIBUTION)."""
     from mtbrl.config import load_preset
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.sweep import load_sweep, run_sweep
@@ -57,8 +85,9 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     if not sweep_file.exists():
         raise ConfigError(f"{sweep_file}: quickstart sweep file not found; run from the repository "
                           "root or pass --sweep")
-    spec = load_sweep(sweep_file)
     root = Path(root).absolute()
+    sweep_file = distribution_sweep(sweep_file, distribution, root)
+    spec = load_sweep(sweep_file)
     start = time.time()
     ensure_ray(address)
     cfg = load_preset(spec.preset, spec.distributions[0])

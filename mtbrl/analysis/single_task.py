@@ -54,7 +54,7 @@ def single_task_rows(rows: pd.DataFrame) -> pd.DataFrame:
                         f"of sac_scratch on one distribution; found {have}")
     rows = pd.concat([p[p["distribution"].isin(both)] for p in parts.values()])
     # like for like: only the test tasks both bars were run on
-    pairs = rows.groupby(["distribution", "task_index"])["bar"].transform("nunique")
+    pairs = rows.groupby(["distribution", "split", "task_index"])["bar"].transform("nunique")
     rows = rows[pairs == len(BARS)]
     for (dist, bar), group in rows.groupby(["distribution", "bar"]):
         presets = sorted(group["preset"].unique())
@@ -66,7 +66,7 @@ def single_task_rows(rows: pd.DataFrame) -> pd.DataFrame:
 def single_task_table(rows: pd.DataFrame) -> pd.DataFrame:
     """Per (distribution, bar, test task): mean, std and n over seeds of the last return."""
     rows = single_task_rows(rows)
-    keys = ["distribution", "bar", "task_index", "task"]
+    keys = ["distribution", "bar", "split", "task_index", "task"]
     per_seed = rows.groupby([*keys, "seed"], dropna=False)["return"].mean().reset_index()
     stats = per_seed.groupby(keys, dropna=False)["return"].agg(["mean", "std", "size"]).reset_index()
     stats["std"] = stats["std"].where(stats["size"] > 1, 0.0)

@@ -15,6 +15,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -353,6 +354,27 @@ def test_notebook_runs_on_a_real_sweep(notebook, tiny_all_results, tmp_path, mon
                                           "no_triplet", "neither", "single_task_bcq"]
         assert (stage2["wall_h"] > 0).all() and (stage2["total_h"] > stage2["wall_h"]).all()
         assert "Table 10" in (out / "runtime.md").read_text()
+
+
+def test_single_task_figure_compares_like_with_like():
+    """Appendix G's bars are one comparison: the tasks both were run on, one preset, one split."""
+    from mtbrl.analysis.single_task import single_task_table
+
+    def rows(kind, method, x, tasks, preset="paper", split="test"):
+        return [{"kind": kind, "method": method, "trial_id": f"{method}-{preset}", "seed": 0,
+                 "distribution": "HumanoidDir", "preset": preset, "split": split, "task_index": i,
+                 "task": str(i), "epoch": 0.0 if x == "epoch" else np.nan,
+                 "env_steps": 100.0 if x == "env_steps" else np.nan, "return": 10.0 * i}
+                for i in tasks]
+
+    teacher = rows("stage2", "single_task_bcq", "epoch", [0, 1, 2])
+    table = single_task_table(pd.DataFrame(teacher + rows("transfer", "sac_scratch", "env_steps", [1, 2])))
+    assert sorted(set(table["task_index"])) == [1, 2] and len(table) == 4
+    with pytest.raises(DataError, match="share no evaluated task"):
+        single_task_table(pd.DataFrame(teacher + rows("transfer", "sac_scratch", "env_steps", [5])))
+    with pytest.raises(DataError, match=r"mix presets \['paper', 'tiny'\]"):
+        single_task_table(pd.DataFrame(teacher + rows("transfer", "sac_scratch", "env_steps", [1],
+                                                      preset="tiny")))
 
 
 def test_transfer_trial_without_mbml_init_trains_no_policy(tiny_all_results):

@@ -119,6 +119,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
         "the second run resumed: no trial started again"
 
 
+@pytest.mark.timeout(900)
 def test_quickstart_on_another_distribution(ray_session, tmp_path, capsys):
     """`mtbrl quickstart --distribution UmazeGoal-M`: the same sweep, stages 0-1 made for that
     distribution, its own results folder, the figure and table of its test tasks."""

@@ -297,6 +297,9 @@ def test_a_transfer_trial_reuses_the_policy_a_stage2_trial_trained(tmp_path):
     run("sweeps/a/HalfCheetahVel-full-seed0-other", cfg.replace({"seed": 1}))
     run("sweeps/a/HalfCheetahVel-full-seed0-lr", cfg.replace({"distill.lr": 1e-2}))
     assert finished_policy(tmp_path, key) is None
+    stale = run("sweeps/a/HalfCheetahVel-full-seed0-restarted", cfg)  # training again
+    os.utime(stale / "policy.pt", (1e9, 1e9))
+    assert finished_policy(tmp_path, key) is None
     done = run("sweeps/b/any-name", cfg)
     assert finished_policy(tmp_path, key) == done
     copy_policy(done, tmp_path / "runs" / "policies" / "p")

@@ -14,6 +14,6 @@ grids:
     method: full
     teachers.reward_ensemble.members: {grid_search: [4, 1]}
   - method: single_task_bcq  # appendix G: the teacher of training task 0 on the test tasks
-  - kind: transfer  # ... against SAC trained on each test task (its curves shared with the above)
+  - kind: transfer  # ... against SAC trained on each test task (the transfer grid's sac_scratch curves)
     method: single_task_bcq
     transfer.methods: [sac_scratch]

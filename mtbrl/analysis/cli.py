@@ -55,7 +55,9 @@ def cmd_plot(args) -> None:
         from mtbrl.analysis.load import load_results
         from mtbrl.analysis.single_task import plot_single_task
 
-        print(plot_single_task(load_results(args.results_dir), out, args.results_dir))
+        results = Path(args.results_dir)
+        print(plot_single_task(load_results(results), out,
+                               results if results.is_dir() else results.parent))
     elif args.figure:
         print(plot_figure(args.figure, args.results_dir, out, **smoothing)[0])
     else:

@@ -44,7 +44,8 @@ def _last(rows: pd.DataFrame, bar: str) -> pd.DataFrame:
 
 def single_task_rows(rows: pd.DataFrame) -> pd.DataFrame:
     """Each bar's rows at its runs' last evaluation (column `bar`), on the test tasks that have
-    both bars. Raises DataError when none has both, or when one bar's runs mix presets."""
+    both bars. Raises DataError when none has both, or when a distribution's runs mix presets
+    or splits (both bars must be one comparison)."""
     parts = {bar: _last(rows, bar) for bar in BARS}
     both = sorted(set(parts["single_task_bcq"]["distribution"])
                   & set(parts["sac_scratch"]["distribution"]))
@@ -56,10 +57,15 @@ def single_task_rows(rows: pd.DataFrame) -> pd.DataFrame:
     # like for like: only the test tasks both bars were run on
     pairs = rows.groupby(["distribution", "split", "task_index"])["bar"].transform("nunique")
     rows = rows[pairs == len(BARS)]
-    for (dist, bar), group in rows.groupby(["distribution", "bar"]):
-        presets = sorted(group["preset"].unique())
-        if len(presets) > 1:
-            raise DataError(f"figure {NAME}: the {bar} runs on {dist} mix presets {presets}")
+    if rows.empty:
+        raise DataError(f"figure {NAME}: the single_task_bcq and sac_scratch runs share no "
+                        "evaluated task")
+    for dist, group in rows.groupby("distribution"):
+        for column in ("preset", "split"):
+            seen = sorted(group[column].unique())
+            if len(seen) > 1:
+                raise DataError(f"figure {NAME}: the runs on {dist} mix {column}s {seen}; "
+                                "keep one in the results folder")
     return rows
 
 

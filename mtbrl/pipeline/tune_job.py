@@ -150,8 +150,10 @@ def finished_policy(root: Path, key: str) -> Path | None:
     """A finished stage-2 run in the workspace (a sweep trial's folder, runs/sweeps/EXP/TRIAL, or
     one of runs/DISTRIBUTION/RUN and runs/policies/NAME) whose exported policy was trained with
     stage-2 settings hashing to `key`: the policy a transfer trial of those settings would train
-    (same seeds, same code), so it is reused rather than trained again. Folders whose config
-    does not load (another version's) are passed over."""
+    (the same seeds; the code version is not compared), so it is reused rather than trained
+    again. A policy older than its folder's config.yaml is an earlier run's, left while the folder
+    trains again (config.yaml is written at the start, the policy at the end): passed over, as
+    are folders whose config does not load (another version's)."""
     from mtbrl.config import load_yaml
     from mtbrl.errors import MtbrlError
     from mtbrl.pipeline.train_job import POLICY_FILE
@@ -159,11 +161,13 @@ def finished_policy(root: Path, key: str) -> Path | None:
     runs = Path(root) / "runs"
     for policy in sorted([*runs.glob(f"sweeps/*/*/{POLICY_FILE}"), *runs.glob(f"*/*/{POLICY_FILE}")]):
         config = policy.parent / "config.yaml"
+        if not config.is_file() or policy.stat().st_mtime < config.stat().st_mtime:
+            continue
         try:
-            cfg = load_yaml(config) if config.is_file() else None
+            cfg = load_yaml(config)
         except MtbrlError:
             continue
-        if cfg is not None and cfg.section_hash(*results.STAGE2_SECTIONS) == key:
+        if cfg.section_hash(*results.STAGE2_SECTIONS) == key:
             return policy.parent
     return None
 

@@ -51,13 +51,11 @@ def cmd_plot(args) -> None:
     smoothing = {"window": args.window or None, "include_current": not args.exclude_current}
     if args.figure == "runtime":
         print(runtime(args.results_dir, out)[0])
-    elif args.figure == "single_task_bcq":
-        from mtbrl.analysis.load import load_results
-        from mtbrl.analysis.single_task import plot_single_task
-
-        results = Path(args.results_dir)
-        print(plot_single_task(load_results(results), out,
-                               results if results.is_dir() else results.parent))
+    elif args.figure == "single_task_bcq":  # not a learning-curve Spec: make_figures draws it
+        made = make_figures(args.results_dir, out, names=[args.figure])
+        if args.figure in made.skipped:
+            raise DataError(made.skipped[args.figure])
+        print(made[args.figure])
     elif args.figure:
         print(plot_figure(args.figure, args.results_dir, out, **smoothing)[0])
     else:

@@ -71,7 +71,11 @@ def single_task_rows(rows: pd.DataFrame) -> pd.DataFrame:
 
 def single_task_table(rows: pd.DataFrame) -> pd.DataFrame:
     """Per (distribution, bar, test task): mean, std and n over seeds of the last return."""
-    rows = single_task_rows(rows)
+    return _table(single_task_rows(rows))
+
+
+def _table(rows: pd.DataFrame) -> pd.DataFrame:
+    """single_task_table of rows single_task_rows already selected."""
     keys = ["distribution", "bar", "split", "task_index", "task"]
     per_seed = rows.groupby([*keys, "seed"], dropna=False)["return"].mean().reset_index()
     stats = per_seed.groupby(keys, dropna=False)["return"].agg(["mean", "std", "size"]).reset_index()
@@ -97,11 +101,12 @@ def plot_single_task(rows: pd.DataFrame, out_dir: str | Path, folder: str | Path
                      references: pd.DataFrame | None = None) -> Path:
     """single_task_bcq.png (bars per test task), .md and .csv (the summary) in `out_dir`; the
     references are `references` as given, else the results folder's (computed there if missing)."""
-    from mtbrl.pipeline.references import ensure_references
+    from mtbrl.pipeline.references import POLICIES, ensure_references
 
-    table = single_task_table(rows)
+    selected = single_task_rows(rows)
+    table = _table(selected)
     if references is None and folder is not None:
-        references = ensure_references(folder, single_task_rows(rows))
+        references = ensure_references(folder, selected)
     dists = list(dict.fromkeys(table["distribution"]))
     fig = Figure(figsize=(6.5 * len(dists), 4.2))
     FigureCanvasAgg(fig)
@@ -120,8 +125,7 @@ def plot_single_task(rows: pd.DataFrame, out_dir: str | Path, folder: str | Path
                 got = refs[refs["policy"] == policy].set_index("task_index").reindex(order)
                 if got["return"].notna().any():
                     ax.scatter(x, got["return"], marker="_", s=300, color=style["color"],
-                               label={"random": "random policy",
-                                      "zero": "zero action (standing still)"}[policy], zorder=3)
+                               label=POLICIES[policy], zorder=3)
         ax.set_xticks(x, ticks, rotation=45, fontsize=8)
         ax.set_title(f"{dist}: one teacher without task inference vs SAC per task", fontsize=9)
         ax.set_xlabel("test task")

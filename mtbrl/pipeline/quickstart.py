@@ -48,10 +48,11 @@ def table_references(folder: str | Path, metrics) -> dict[str, list[float]]:
     return {POLICIES[p]: refs.loc[refs["policy"] == p, "return"].tolist() for p in POLICIES}
 
 
-def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path) -> Path:
-    """The sweep file to run: `sweep_file` itself, or for another distribution a copy of it with
-    that distribution and the experiment 'EXPERIMENT-DISTRIBUTION' (its own results folder),
-    written atomically under root/runs/quickstart/ (where `mtbrl resume` finds it again)."""
+def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path):
+    """The sweep file to run and its loaded spec: `sweep_file` itself, or for another
+    distribution a copy of it with that distribution and the experiment
+    'EXPERIMENT-DISTRIBUTION' (its own results folder), written atomically under
+    root/runs/quickstart/ (where `mtbrl resume` finds it again)."""
     import yaml
 
     from mtbrl.configio import read_yaml
@@ -60,7 +61,7 @@ def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path) -
 
     spec = load_sweep(sweep_file)
     if distribution is None or spec.distributions == [distribution]:
-        return sweep_file
+        return sweep_file, spec
     get_distribution(distribution)  # an unknown name: one line listing the known ones
     raw = {k: v for k, v in read_yaml(sweep_file, "sweep").items() if k != "distribution"}
     raw.update(experiment=f"{spec.experiment}-{distribution}", distributions=[distribution])
@@ -68,8 +69,7 @@ def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path) -
     path = root / "runs" / "quickstart" / f"{raw['experiment']}.yaml"
     write_atomic_text(path, f"# made by `mtbrl quickstart --distribution {distribution}` from "
                             f"{sweep_file}\n" + yaml.safe_dump(raw, sort_keys=False))
-    load_sweep(path)
-    return path
+    return path, load_sweep(path)
 
 
 def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None = None,
@@ -78,7 +78,7 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     runs the same sweep on another distribution (results/EXPERIMENT-DISTRIBUTION)."""
     from mtbrl.config import load_preset
     from mtbrl.pipeline.stages import ensure_stages
-    from mtbrl.pipeline.sweep import load_sweep, run_sweep
+    from mtbrl.pipeline.sweep import run_sweep
     from mtbrl.pipeline.runtime import ensure_ray
 
     sweep_file = Path(sweep_file)
@@ -86,8 +86,7 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
         raise ConfigError(f"{sweep_file}: quickstart sweep file not found; run from the repository "
                           "root or pass --sweep")
     root = Path(root).absolute()
-    sweep_file = distribution_sweep(sweep_file, distribution, root)
-    spec = load_sweep(sweep_file)
+    sweep_file, spec = distribution_sweep(sweep_file, distribution, root)
     start = time.time()
     ensure_ray(address)
     cfg = load_preset(spec.preset, spec.distributions[0])

@@ -1,0 +1,95 @@
+"""A BCQ teacher sizing's return curve: one batched group of teachers (as stage 1 trains them)
+trained on a workspace's collected data, each member scored on its own task every `--eval-every`
+steps (docs/benchmarks.md, teacher sizing search). Nothing is stored: the numbers are printed,
+a line per checkpoint (mean over the group and per task), then the best checkpoint's mean.
+
+  python bench/teacher_curve.py --root WS --data-seed 0 --tasks 0-4 --steps 40000 \
+      --eval-every 5000 --set teachers.bcq.vae_hidden=[750,750]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mtbrl.algos.bcq import BCQ  # noqa: E402
+from mtbrl.cli import parse_override  # noqa: E402
+from mtbrl.config import load_preset  # noqa: E402
+from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata  # noqa: E402
+from mtbrl.envs import get_distribution  # noqa: E402
+from mtbrl.pipeline.collect import collection_dir, task_file, task_seed, train_tasks  # noqa: E402
+from mtbrl.pipeline.runtime import seed_everything  # noqa: E402
+from mtbrl.pipeline.teachers import evaluate_bcq  # noqa: E402
+
+
+def task_range(text: str) -> list[int]:
+    """'0-4' -> [0, 1, 2, 3, 4]; '0,3,8' -> [0, 3, 8]."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += range(int(lo), int(hi or lo) + 1)
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", required=True)
+    p.add_argument("--preset", default="quickstart")
+    p.add_argument("--distribution", default="HalfCheetahVel")
+    p.add_argument("--data-seed", type=int, default=0)
+    p.add_argument("--tasks", default="0-4", help="the group, e.g. 0-4 or 0,3,8")
+    p.add_argument("--steps", type=int, default=20000)
+    p.add_argument("--eval-every", type=int, default=5000)
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    cfg = load_preset(args.preset, args.distribution, data_seed=args.data_seed)
+    if args.set:
+        cfg = cfg.replace(dict(parse_override(s) for s in args.set), where="--set")
+    bcq_cfg, spec = cfg.teachers.bcq, get_distribution(args.distribution)
+    data, tasks = collection_dir(args.root, cfg), train_tasks(cfg)
+    members = task_range(args.tasks)
+    sac = [read_metadata(task_file(data, i)).get("final_return") for i in members]
+    batches = [TaskBatch.load(task_file(data, i), args.distribution) for i in members]
+    seed = task_seed(args.data_seed, members[0])
+    seed_everything(seed)
+    generator = torch.Generator().manual_seed(seed)
+    agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, bcq_cfg, members=len(members))
+    multi = MultiTaskBatch(batches)
+    print(f"# {args.distribution} data seed {args.data_seed}, tasks {members}; actor "
+          f"{bcq_cfg.actor_hidden} critics {bcq_cfg.critic_hidden} VAE {bcq_cfg.vae_hidden} "
+          f"lr {bcq_cfg.lr} batch {bcq_cfg.batch_size} candidates {bcq_cfg.n_candidates}")
+    print(f"# SAC data final returns: {[round(s, 1) if s is not None else None for s in sac]}",
+          flush=True)
+    best, train_s, start = None, 0.0, time.perf_counter()
+    while agent.steps < args.steps:
+        t0 = time.perf_counter()
+        for _ in range(args.eval_every):
+            agent.update(multi.sample(bcq_cfg.batch_size, generator))
+        train_s += time.perf_counter() - t0
+        returns = []
+        for j, i in enumerate(members):
+            lone = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, bcq_cfg)
+            lone.load_state_dict(agent.member_state(j))
+            returns.append(evaluate_bcq(lone, args.distribution, tasks[i], args.episodes,
+                                        cfg.evaluation.horizon, task_seed(args.data_seed, i) + 20_000,
+                                        cfg.env))
+        mean = sum(returns) / len(returns)
+        best = mean if best is None else max(best, mean)
+        print(f"step {agent.steps:6d}  mean {mean:8.1f}  per task {[round(r) for r in returns]}  "
+              f"train {agent.steps * len(members) / train_s:6.0f} teacher-steps/s", flush=True)
+    print(f"done: {len(members)} teachers x {args.steps} steps in "
+          f"{(time.perf_counter() - start) / 60:.1f} min; last mean {mean:.1f}, best checkpoint "
+          f"mean {best:.1f}; SAC data mean {sum(s for s in sac if s is not None) / len(members):.1f}")
+
+
+if __name__ == "__main__":
+    main()

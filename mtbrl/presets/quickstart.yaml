@@ -1,9 +1,13 @@
-# HalfCheetahVel end to end in under 30 minutes on 2 CPU cores, still showing learning.
+# HalfCheetahVel end to end in about 40 minutes on 2 CPU cores, showing learning: the 30-minute
+# target does not hold teachers that reach their data (issue 14, docs/benchmarks.md).
 # Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:
-    interactions: 40000
-    sac_steps: 40000
+    # 60K SAC steps, all kept (HalfCheetahVel's Table 9 size): at 40K half of each buffer is the
+    # SAC still learning, a quarter of it upside down, and the slow tasks' teachers turned over
+    # (docs/benchmarks.md, teacher sizing search)
+    interactions: 60000
+    sac_steps: 60000
     random_steps: 2000
     tasks_per_worker: 5  # 5 SACs batched into one model per Ray task: 3x faster here
     sac: {policy_hidden: [64, 64], q_hidden: [64, 64], batch_size: 128, lr: 1.0e-3}
@@ -12,12 +16,14 @@ defaults:
     tasks_per_worker: 5
     bcq:
       # lr 1e-3 (the reference implementation's; the paper's 3e-4 is the config default): on one
-      # data seed the 10 teachers' mean return went from -782 to -589 (docs/benchmarks.md)
+      # data seed the 10 teachers' mean return went from -782 to -589; on the 60K data, 30K steps
+      # bring them from -424 (10K) to -285, within 100 of their SAC (docs/benchmarks.md). Wider
+      # networks were worth nothing measurable.
       lr: 1.0e-3
       actor_hidden: [64, 64]
       critic_hidden: [64, 64]
       vae_hidden: [128, 128]
-      steps: 10000
+      steps: 30000
       eval_every: 2000
     reward_ensemble: {members: 10, hidden: [64], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}

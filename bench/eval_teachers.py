@@ -2,8 +2,9 @@
 policy: return, mean |v - g| and the share of steps spent upside down per HalfCheetahVel task,
 with the share of the task's data that is upside down (docs/benchmarks.md).
 
-Upside down: the torso's pitch (observation 1, the root hinge angle) beyond 90 degrees. A cheetah
-on its back cannot right itself and scores as standing still for the rest of the episode.
+Upside down: the torso's pitch (observation 1, the root hinge angle, which has no limit) more than
+90 degrees from upright, cos(pitch) < 0. A cheetah on its back cannot right itself and scores as
+standing still for the rest of the episode.
 
   python bench/eval_teachers.py --root WS --data-seed 0 [--set teachers.bcq.steps=20000]
 """
@@ -20,17 +21,18 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from mtbrl.cli import parse_override  # noqa: E402
-from mtbrl.config import load_preset  # noqa: E402
-from mtbrl.data import TaskBatch  # noqa: E402
+from mtbrl.config import load_preset, to_dict  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
-from mtbrl.data import read_metadata  # noqa: E402
+from mtbrl.data import TaskBatch, read_metadata  # noqa: E402
 from mtbrl.pipeline.collect import collection_dir, task_file  # noqa: E402
 from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
 from mtbrl.pipeline.teachers import teacher_keys  # noqa: E402
 
 
-UPSIDE_DOWN = np.pi / 2  # |torso pitch| beyond this: on its back
+def upside_down(obs: np.ndarray) -> np.ndarray:
+    """Whether the torso's pitch (observation 1) is more than 90 degrees from upright."""
+    return np.cos(obs[..., 1]) < 0
 
 
 def run(env, policy, episodes: int, seed: int) -> tuple[float, float, float]:
@@ -42,7 +44,7 @@ def run(env, policy, episodes: int, seed: int) -> tuple[float, float, float]:
         while not done:
             obs, r, terminated, truncated, info = env.step(policy(obs))
             total, err, n = total + r, err + abs(info["velocity"] - info["goal_velocity"]), n + 1
-            down += abs(obs[1]) > UPSIDE_DOWN
+            down += bool(upside_down(obs))
             done = terminated or truncated
         returns.append(total)
         errors.append(err / n)
@@ -73,10 +75,9 @@ def main() -> None:
     keys = teacher_keys(cfg, data)  # the teachers' keys depend on their batched groups
     for i, g in enumerate(task_set("HalfCheetahVel", "train")[: cfg.n_train_tasks or None]):
         meta = read_metadata(task_file(data, i))
-        down = float((np.abs(TaskBatch.load(task_file(data, i), "HalfCheetahVel").obs[:, 1].numpy())
-                      > UPSIDE_DOWN).mean())
+        down = float(upside_down(TaskBatch.load(task_file(data, i), "HalfCheetahVel").obs.numpy()).mean())
         teacher = load_bcq(store, keys[i]["bcq"], cfg)
-        env = make_env("HalfCheetahVel", task=g)
+        env = make_env("HalfCheetahVel", task=g, horizon=cfg.evaluation.horizon, **to_dict(cfg.env))
         env.action_space.seed(i)
         r = run(env, lambda o: env.action_space.sample(), args.episodes, 100)
         z = run(env, lambda o: np.zeros(6, np.float32), args.episodes, 100)

@@ -1,6 +1,7 @@
-"""A BCQ teacher sizing's return curve: one batched group of teachers (as stage 1 trains them)
-trained on a workspace's collected data, each member scored on its own task every `--eval-every`
-steps (docs/benchmarks.md, teacher sizing search). Nothing is stored: the numbers are printed,
+"""A BCQ teacher sizing's return curve: one batched group of teachers trained on a workspace's
+collected data, each member scored on its own task every `--eval-every` steps (docs/benchmarks.md,
+teacher sizing search). With `--tasks` one of stage 1's groups (0-4, 5-9 at the quickstart preset)
+each point is the teacher `mtbrl teachers` makes with that many steps, scored as it scores them. Nothing is stored: the numbers are printed,
 a line per checkpoint (mean over the group and per task), then the best checkpoint's mean.
 
   python bench/teacher_curve.py --root WS --data-seed 0 --tasks 0-4 --steps 40000 \
@@ -24,7 +25,8 @@ from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata  # noqa: E402
 from mtbrl.envs import get_distribution  # noqa: E402
 from mtbrl.pipeline.collect import collection_dir, task_file, task_seed, train_tasks  # noqa: E402
-from mtbrl.pipeline.runtime import seed_everything  # noqa: E402
+from mtbrl.errors import TrainingError  # noqa: E402
+from mtbrl.pipeline.runtime import rng_state, seed_everything, set_rng_state  # noqa: E402
 from mtbrl.pipeline.teachers import evaluate_bcq  # noqa: E402
 
 
@@ -46,7 +48,7 @@ def main() -> None:
     p.add_argument("--tasks", default="0-4", help="the group, e.g. 0-4 or 0,3,8")
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--eval-every", type=int, default=5000)
-    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--episodes", type=int, help="default: teachers.bcq.eval_episodes")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args()
@@ -57,6 +59,9 @@ def main() -> None:
     bcq_cfg, spec = cfg.teachers.bcq, get_distribution(args.distribution)
     data, tasks = collection_dir(args.root, cfg), train_tasks(cfg)
     members = task_range(args.tasks)
+    episodes = args.episodes or bcq_cfg.eval_episodes
+    if args.steps < 1 or args.eval_every < 1:
+        p.error("--steps and --eval-every must be >= 1")
     sac = [read_metadata(task_file(data, i)).get("final_return") for i in members]
     batches = [TaskBatch.load(task_file(data, i), args.distribution) for i in members]
     seed = task_seed(args.data_seed, members[0])
@@ -72,23 +77,31 @@ def main() -> None:
     best, train_s, start = None, 0.0, time.perf_counter()
     while agent.steps < args.steps:
         t0 = time.perf_counter()
-        for _ in range(args.eval_every):
-            agent.update(multi.sample(bcq_cfg.batch_size, generator))
+        for _ in range(min(args.eval_every, args.steps - agent.steps)):
+            metrics = agent.update(multi.sample(bcq_cfg.batch_size, generator))
+            if any(v != v for v in metrics.values()):
+                raise TrainingError(f"NaN loss at step {agent.steps}: {metrics}")
         train_s += time.perf_counter() - t0
+        # the evaluation reseeds torch's global stream, which training also draws from: put it
+        # back, so each point is the teacher the pipeline trains with `steps` = that point
+        saved = rng_state()
         returns = []
         for j, i in enumerate(members):
             lone = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, bcq_cfg)
             lone.load_state_dict(agent.member_state(j))
-            returns.append(evaluate_bcq(lone, args.distribution, tasks[i], args.episodes,
+            returns.append(evaluate_bcq(lone, args.distribution, tasks[i], episodes,
                                         cfg.evaluation.horizon, task_seed(args.data_seed, i) + 20_000,
                                         cfg.env))
+        set_rng_state(saved)
         mean = sum(returns) / len(returns)
         best = mean if best is None else max(best, mean)
         print(f"step {agent.steps:6d}  mean {mean:8.1f}  per task {[round(r) for r in returns]}  "
               f"train {agent.steps * len(members) / train_s:6.0f} teacher-steps/s", flush=True)
+    known = [s for s in sac if s is not None]
     print(f"done: {len(members)} teachers x {args.steps} steps in "
           f"{(time.perf_counter() - start) / 60:.1f} min; last mean {mean:.1f}, best checkpoint "
-          f"mean {best:.1f}; SAC data mean {sum(s for s in sac if s is not None) / len(members):.1f}")
+          f"mean {best:.1f}; SAC data mean "
+          f"{sum(known) / len(known) if known else float('nan'):.1f}")
 
 
 if __name__ == "__main__":

@@ -17,8 +17,8 @@ defaults:
     bcq:
       # lr 1e-3 (the reference implementation's; the paper's 3e-4 is the config default): on one
       # data seed the 10 teachers' mean return went from -782 to -589; on the 60K data, 30K steps
-      # bring them from -424 (10K) to -285, within 100 of their SAC (docs/benchmarks.md). Wider
-      # networks were worth nothing measurable.
+      # bring them from -424 (10K) to -310, about 110 below their SAC's -198 (docs/benchmarks.md).
+      # Wider networks were worth nothing measurable.
       lr: 1.0e-3
       actor_hidden: [64, 64]
       critic_hidden: [64, 64]

@@ -1,5 +1,5 @@
-# HalfCheetahVel end to end in about 40 minutes on 2 CPU cores, showing learning: the 30-minute
-# target does not hold teachers that reach their data (issue 14, docs/benchmarks.md).
+# HalfCheetahVel end to end in about 45 minutes on 2 CPU cores (43.5 from a clean clone): the
+# 30-minute target does not hold teachers that reach their data (issue 14, docs/benchmarks.md).
 # Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:

@@ -6,7 +6,7 @@ the posterior's own std (what a sample adds). A diagnostic of docs/benchmarks.md
 error with bench/fit_generator.py's G given a one-hot, the task parameter, or no task.
 
     python bench/diagnose_z.py --root WORKSPACE [--steps 2000] [--set distill.lr=3e-3]
-        [--set distill.kl_reduction=mean] [--evaluate 0,4,5]
+        [--set distill.kl_reduction=mean] [--evaluate 0,4,5] [--split train]
 """
 
 from __future__ import annotations
@@ -38,7 +38,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--every", type=int, default=500)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--evaluate", default="", help="then Alg. 5 on these test tasks, e.g. 0,4,5")
+    parser.add_argument("--evaluate", default="", help="then Alg. 5 on these tasks, e.g. 0,4,5")
+    parser.add_argument("--split", default="test", choices=("train", "test", "ood"),
+                        help="the task set --evaluate indexes (train: beside each task's own teacher)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
@@ -66,12 +68,12 @@ def main() -> None:
               f"{means.std(0).mean():.3f}, between tasks {means.mean(0).std(0).mean():.3f}, posterior std "
               f"{post.var.sqrt().mean():.3f}; " + ", ".join(f"{m} {v:.3f}" for m, v in recent.items()), flush=True)
     policy = algo.policy()
-    tests = task_set(args.distribution, "test")
+    tests = task_set(args.distribution, args.split)
     for i in [int(t) for t in args.evaluate.split(",") if t]:
         task = tests[i]
         result = evaluate_task(policy, make_env(args.distribution, task=task), cfg.evaluation.episodes,
                                cfg.evaluation.report_from, seed=1000 * i)
-        print(f"test task {task}: episodes {[round(r) for r in result.episode_returns]}, "
+        print(f"{args.split} task {i} {task}: episodes {[round(r) for r in result.episode_returns]}, "
               f"reported {result.reported_return:.1f}", flush=True)
 
 

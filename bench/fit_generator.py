@@ -10,7 +10,8 @@ the teacher's xi and Q1 choose, Eq. 17) and prints the return beside the teacher
 standing still's.
 
     python bench/fit_generator.py --root WORKSPACE [--task-code onehot] [--steps 4000] [--lr 3e-3]
-        [--observations raw|standardised|both] [--rollout 0,5,9] [--set distill.g_hidden=[512,512]]
+        [--observations raw|standardised|both] [--schedule cosine] [--rollout 0,5,9]
+        [--set distill.g_hidden=[512,512]]
 """
 
 from __future__ import annotations
@@ -62,6 +63,8 @@ def main() -> None:
     parser.add_argument("--observations", choices=("raw", "standardised", "both"), default="both")
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--lr", type=float, default=None, help="default: the preset's distill.lr")
+    parser.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                        help="the learning rate over --steps (cosine: down to 0 at the last step)")
     parser.add_argument("--batch-size", type=int, default=None, help="per task; default: the preset's")
     parser.add_argument("--rollout", default="", help="training-task indices to drive with the last fitted G")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -87,6 +90,8 @@ def main() -> None:
         streams = TaskStreams(store, range(k), seed=0)
         net = MLP(store.obs_dim + teachers.latent_dim + codes.shape[1], cfg.distill.g_hidden, store.act_dim)
         opt = adam(net.parameters(), args.lr or cfg.distill.lr)
+        sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.steps)
+                 if args.schedule == "cosine" else None)
         held_out = sample(TaskStreams(store, range(k), seed=99), 256)
 
         def generate(obs, nu, code):
@@ -101,6 +106,8 @@ def main() -> None:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if sched is not None:
+                sched.step()
             if step in checkpoints:
                 with torch.no_grad():
                     print(f"{'standardised' if standardise else 'raw'} observations, {args.task_code} task code, "

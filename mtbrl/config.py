@@ -146,6 +146,7 @@ class DistillConfig:
     precision: Literal["fp32", "bf16"] = "fp32"
     compile: bool = False  # torch.compile the step's networks: faster steps, minutes to compile
     init: Init = "torch"  # q_phi and the students Q_D, G_D, xi_D
+    standardise: bool = False  # inputs standardised by the data's statistics (not the official code's)
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,7 @@ class ContextualBCQConfig:
     context_size: int = 128
     batch_size: int = 128  # transitions per task per step: the official in_mdp_batch_size
     vae_trains_encoder: bool = False  # Alg. 7 line 14: TD loss only; the code also let the VAE in
+    standardise: bool = False  # as DistillConfig.standardise: s and the context standardised
 
 
 @dataclass(frozen=True)

@@ -10,13 +10,22 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import torch
 from torch import nn
 
 from mtbrl.algos.policy import ContextPolicy
 from mtbrl.data import MultiTaskBatch, TaskStreams
+
+
+class InputStatistics(NamedTuple):
+    """What a method's input standardisers are fitted to (`Stage2Base.input_statistics`)."""
+
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+    context_mean: torch.Tensor
+    context_std: torch.Tensor
 
 
 @runtime_checkable
@@ -123,6 +132,20 @@ class Stage2Base:
                                retain_graph)
         for opt in opts:
             opt.step()
+
+    def input_statistics(self) -> "InputStatistics":
+        """Mean and std over all K tasks' batches (each task weighing the same), of the
+        observations and of the context transitions (s, a, r, s') with the actions left as they
+        are: every worker computes its tasks' moments and `gather` joins them, so any split of
+        the tasks over workers gets the same numbers."""
+        contexts = [b.take(torch.arange(len(b))).context() for b in self.batches.batches]
+        moments = torch.stack([torch.stack([c.mean(0), c.square().mean(0)]) for c in contexts])
+        moments = self.parallel.gather(moments.to(self.device)).mean(0)
+        mean, std = moments[0], (moments[1] - moments[0].square()).clamp_min(0).sqrt()
+        d_obs, d_act = self.batches.obs_dim, self.batches.act_dim
+        actions = slice(d_obs, d_obs + d_act)
+        mean[actions], std[actions] = 0.0, 1.0
+        return InputStatistics(mean[:d_obs], std[:d_obs], mean, std)
 
     def _stateful(self) -> dict[str, Any]:
         """name -> every object with state_dict / load_state_dict that a checkpoint holds."""

@@ -5,7 +5,9 @@ Each step draws `batch_size` transitions per task (the official in_mdp_batch_siz
 setting, not the teachers' BCQ batch) and, as BCQ, steps the VAE before the critics' TD loss is
 computed (the target's candidates come from the updated VAE), then the perturbation network.
 
-It is the BCQ of algos/bcq.py with cond = (s, z), plus the encoder of nets/context.py.
+It is the BCQ of algos/bcq.py with cond = (s, z), plus the encoder of nets/context.py. With
+`cfg.standardise`, s (in cond) and the encoder's transitions are standardised as the full
+model's (algos/policy.py, Students), so the two compare on the same inputs.
 """
 
 from __future__ import annotations
@@ -23,21 +25,21 @@ from mtbrl.algos.bcq import BCQ, select_action
 from mtbrl.algos.policy import EncoderPolicy
 from mtbrl.config import BCQConfig, ContextualBCQConfig
 from mtbrl.data import MultiTaskBatch
-from mtbrl.nets import ContextEncoder, adam
+from mtbrl.nets import ContextEncoder, adam, fit_if_standardiser, standardiser
 
 
 class ContextualBCQPolicy(EncoderPolicy):
     """The ContextPolicy of Contextual BCQ: q_psi for z, Eq. 17-style selection with Q1(s, a, z)."""
 
-    def __init__(self, encoder: ContextEncoder, bcq: BCQ):
+    def __init__(self, encoder: ContextEncoder, bcq: BCQ, obs_inputs: nn.Module):
         super().__init__()
-        self.encoder, self.bcq = encoder, bcq
+        self.encoder, self.bcq, self.obs_inputs = encoder, bcq, obs_inputs
         self.networks = nn.ModuleList([bcq.actor, bcq.critic, bcq.vae])  # moved with the policy
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
         obs_t, z_t = self.inputs(obs, z)
-        cond = torch.cat([obs_t, z_t], -1).reshape(1, 1, -1)
+        cond = torch.cat([self.obs_inputs(obs_t), z_t], -1).reshape(1, 1, -1)
         b = self.bcq
         action = select_action(b.q1, b.vae.sample, b.actor, cond, b.cfg.n_candidates)
         return action.reshape(-1).cpu().numpy()
@@ -55,7 +57,11 @@ class ContextualBCQ(Stage2Base):
         super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden,
-                                      device=self.device)
+                                      device=self.device, standardise=cfg.standardise)
+        self.obs_inputs = standardiser(obs_dim, cfg.standardise, self.device)
+        stats = self.input_statistics()
+        fit_if_standardiser(self.obs_inputs, stats.obs_mean, stats.obs_std)
+        fit_if_standardiser(self.encoder.inputs, stats.context_mean, stats.context_std)
         self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim,
                        device=self.device)
         self.encoder_opt = adam(self.encoder.parameters(), bcq_cfg.lr)
@@ -70,9 +76,11 @@ class ContextualBCQ(Stage2Base):
     def policy(self, device: torch.device | str = "cpu") -> ContextualBCQPolicy:
         """A copy on `device` of what acts: the encoder, the critics, the VAE and xi."""
         return ContextualBCQPolicy(copy.deepcopy(self.encoder).to(device),
-                                   self.bcq.acting_copy(device)).eval()
+                                   self.bcq.acting_copy(device),
+                                   copy.deepcopy(self.obs_inputs).to(device)).eval()
 
     def _stateful(self) -> dict:
+        # obs_inputs is fitted to the data at construction: a rebuilt method has it already
         return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
 
     def train_step(self) -> dict[str, float]:
@@ -83,9 +91,9 @@ class ContextualBCQ(Stage2Base):
         z = self.encoder(context).rsample(noise)  # line 7, (K_l, L)
         zz = z[:, None].expand(k_l, obs.shape[1], -1)
         flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
-        cond = flat(torch.cat([obs, zz], -1))
+        cond = flat(torch.cat([self.obs_inputs(obs), zz], -1))
         cond_fixed = cond.detach()
-        next_cond = flat(torch.cat([nxt, zz.detach()], -1))
+        next_cond = flat(torch.cat([self.obs_inputs(nxt), zz.detach()], -1))
         into_encoder = self.cfg.vae_trains_encoder
         vae_loss = bcq.vae.loss(cond if into_encoder else cond_fixed, flat(act))
         # the VAE steps first; with into_encoder its gradient on the encoder waits in .grad for

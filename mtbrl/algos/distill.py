@@ -76,6 +76,7 @@ class MBMLDistill(Stage2Base):
         self.cfg, self.variant = cfg, variant
         self.k = self.parallel.n_tasks
         self.mine = torch.tensor(self.local, device=self.device)
+        self.students.fit_standardisers(self.input_statistics())
         self.opt = adam(students.parameters(), cfg.lr)
         if cfg.compile:
             self._compile()
@@ -217,7 +218,7 @@ class MBMLDistill(Stage2Base):
             q_t, a_hat, xi_t = self.teachers.targets(obs, act, nu)
         zz = z[:, None].expand(kl_, n, -1)
         s = self.students
-        q_s = s.q(obs, act, zz)
+        q_s = s.value(obs, act, zz)
         g_s = s.generate(obs, nu, zz.detach())
         xi_s = s.perturbation(obs, a_hat, zz.detach())
         return {"q": (q_t - q_s).float().square().mean(dim=(1, 2)),

@@ -16,7 +16,8 @@ from torch import nn
 
 from mtbrl.algos.bcq import select_action
 from mtbrl.config import DistillConfig
-from mtbrl.nets import MLP, ContextEncoder, Gaussian, module_device
+from mtbrl.nets import (MLP, ContextEncoder, Gaussian, fit_if_standardiser, fold_into_first_layer,
+                        module_device, standardiser)
 
 
 class ContextPolicy(Protocol):
@@ -54,7 +55,12 @@ class EncoderPolicy(nn.Module):
 
 class Students(EncoderPolicy):
     """q_phi (s, a, r, s') -> z; Q_D (s, a, z); G_D (s, nu, z) and xi_D (s, a_hat, z) with
-    max_action * tanh heads, xi_D applied as a_hat + phi * xi_D (SPEC.md, Stage 2)."""
+    max_action * tanh heads, xi_D applied as a_hat + phi * xi_D (SPEC.md, Stage 2).
+
+    With `cfg.standardise` every network reads s (and q_phi its whole transition but a)
+    standardised by the training data's statistics (`fit_standardisers`); not in the official
+    code, whose networks read raw observations: at the quickstart's sizes it is what lets G_D
+    fit the teachers' decoders in 2,000 steps (docs/benchmarks.md)."""
 
     def __init__(self, obs_dim: int, act_dim: int, max_action: float, cfg: DistillConfig,
                  phi: float = 0.05, n_candidates: int | None = None,
@@ -64,16 +70,29 @@ class Students(EncoderPolicy):
         self.max_action, self.phi, self.nu_dim = max_action, phi, nu_dim
         self.n_candidates = n_candidates or cfg.n_candidates
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent, cfg.encoder_hidden, cfg.init,
-                                      device=device)
+                                      device=device, standardise=cfg.standardise)
+        self.obs_inputs = standardiser(obs_dim, cfg.standardise, device)
         self.q = MLP(obs_dim + act_dim + latent, cfg.q_hidden, 1, cfg.init, device=device)
         self.g = MLP(obs_dim + nu_dim + latent, cfg.g_hidden, act_dim, cfg.init, device=device)
         self.xi = MLP(obs_dim + act_dim + latent, cfg.xi_hidden, act_dim, cfg.init, device=device)
 
+    def fit_standardisers(self, stats) -> None:
+        """Fit the input standardisers (where `cfg.standardise`) to `InputStatistics`."""
+        fit_if_standardiser(self.obs_inputs, stats.obs_mean, stats.obs_std)
+        fit_if_standardiser(self.encoder.inputs, stats.context_mean, stats.context_std)
+
+    def raw_value_net(self) -> MLP:
+        """A copy of Q_D's MLP that reads raw (s, a, z): the standardisation folded in."""
+        return fold_into_first_layer(self.q, self.obs_inputs)
+
+    def value(self, obs, action, z) -> torch.Tensor:
+        return self.q(self.obs_inputs(obs), action, z)
+
     def generate(self, obs, nu, z) -> torch.Tensor:
-        return self.max_action * torch.tanh(self.g(obs, nu, z))
+        return self.max_action * torch.tanh(self.g(self.obs_inputs(obs), nu, z))
 
     def perturbation(self, obs, action, z) -> torch.Tensor:
-        return self.max_action * torch.tanh(self.xi(obs, action, z))
+        return self.max_action * torch.tanh(self.xi(self.obs_inputs(obs), action, z))
 
     @torch.no_grad()
     def select(self, obs: torch.Tensor, z: torch.Tensor, generator=None) -> torch.Tensor:
@@ -92,7 +111,7 @@ class Students(EncoderPolicy):
                 -self.max_action, self.max_action)
 
         def q1(c, a):
-            return self.q(c[:, :d], a, c[:, d:])
+            return self.value(c[:, :d], a, c[:, d:])
 
         return select_action(q1, sample, perturb, cond, self.n_candidates)
 

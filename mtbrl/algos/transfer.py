@@ -96,7 +96,7 @@ def make_agent(method: str, obs_dim: int, act_dim: int, max_action: float, cfg: 
     sac_cfg = method_sac_config(method, cfg, q_hidden)
     if method == "mbml_init":
         agent = SAC(obs_dim, act_dim, max_action, sac_cfg, critic_extra=z, device=device)
-        agent.load_critics(students.q)
+        agent.load_critics(students.raw_value_net())
         return agent
     return SAC(obs_dim, act_dim, max_action, sac_cfg, device=device)
 

@@ -10,6 +10,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from mtbrl.nets.mlp import MLP
+from mtbrl.nets.standardise import standardiser
 
 
 class Gaussian(NamedTuple):
@@ -66,17 +67,21 @@ def product_of_gaussians(mean: torch.Tensor, var: torch.Tensor,
 
 
 class ContextEncoder(nn.Module):
-    """q_phi(z | c): per-transition MLP (s, a, r, s') -> (mu, softplus sigma^2), then a product."""
+    """q_phi(z | c): per-transition MLP (s, a, r, s') -> (mu, softplus sigma^2), then a product.
+    With `standardise` the transitions are standardised first (`self.inputs`, fitted by the
+    method that owns the encoder); without it `self.inputs` is the identity."""
 
     def __init__(self, transition_dim: int, latent_dim: int, hidden: Sequence[int] = (200, 200, 200),
-                 init: str = "torch", device: torch.device | str | None = None):
+                 init: str = "torch", device: torch.device | str | None = None,
+                 standardise: bool = False):
         super().__init__()
         self.latent_dim = latent_dim
         self.transition_dim = transition_dim
+        self.inputs = standardiser(transition_dim, standardise, device)
         self.net = MLP(transition_dim, hidden, 2 * latent_dim, init, device=device)
 
     def factors(self, context: torch.Tensor) -> Gaussian:
-        mean, raw = self.net(context).chunk(2, dim=-1)
+        mean, raw = self.net(self.inputs(context)).chunk(2, dim=-1)
         return Gaussian(mean, F.softplus(raw).clamp_min(1e-7))
 
     def forward(self, context: torch.Tensor, mask: torch.Tensor | None = None) -> Gaussian:

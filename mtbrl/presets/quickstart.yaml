@@ -33,20 +33,27 @@ defaults:
     # in 2,000 steps; 128-wide, lr 3e-4 and the KL summed stand still (docs/benchmarks.md).
     lr: 3.0e-3
     kl_reduction: mean
+    # states standardised by the data's statistics (not the official code): the 60K data's
+    # teachers' decoders are harder to fit, and raw states left G_D at 0.061 after 2,000 steps
+    standardise: true
     latent_dim: 8
     encoder_hidden: [64, 64, 64]
     q_hidden: [128, 128, 128]
     g_hidden: [512, 512, 512]
     xi_hidden: [128, 128, 128]
-  contextual_bcq:  # sized as Q_D, G_D and xi_D (SPEC.md, Baselines)
+  contextual_bcq:  # sized as Q_D, G_D and xi_D (SPEC.md, Baselines), the same inputs
+    standardise: true
     critic_hidden: [128, 128, 128]
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
     batch_size: 128  # per task per step (the official in_mdp_batch_size)
   pearl: {latent_dim: 5, hidden: [128, 128, 128]}
-  # A learning curve of 10 points: every 2nd epoch episode 2 of 2 on the 8 test tasks (the
-  # context of episode 1 already inferring the task), the full protocol after the last epoch.
-  stage2: {epochs: 20, steps_per_epoch: 100, eval_every: 2}
+  # 4,000 steps: at 2,000 G_D (standardised) is at 0.026 per dimension and the students stand
+  # where their teachers run; at 4,000 (0.019) they run as the teachers do on training tasks
+  # (bench/ hybrids in docs/benchmarks.md). A learning curve of 10 points: every 4th epoch
+  # episode 2 of 2 on the 8 test tasks (the context of episode 1 already inferring the task),
+  # the full protocol after the last epoch.
+  stage2: {epochs: 40, steps_per_epoch: 100, eval_every: 4}
   evaluation: {episodes: 5, report_from: 3, intermediate_episodes: 2, intermediate_report_from: 2}
   transfer:
     imitation_transitions: 5000

@@ -1,0 +1,113 @@
+"""Which part of the distilled policy keeps it from acting as its teachers do? Trains the full
+model in-process as stage 2 does and, at each of --at, drives training tasks with every mix of
+G (candidates), xi (perturbation) and Q (the choice among candidates) taken from the student
+(S) or from the task's own teacher (T), z the posterior mean of 256 of the task's transitions
+(the task known, as Alg. 5's later episodes approach). GSxiSQS is the student, GTxiTQT the
+teacher. A diagnostic of docs/benchmarks.md (issue 14).
+
+    python bench/student_parts.py --root WORKSPACE [--at 2000,4000] [--tasks 4,8]
+        [--episodes 2] [--set distill.standardise=true]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from common import workspace_algorithm  # noqa: E402
+
+from mtbrl.algos.bcq import select_action  # noqa: E402
+from mtbrl.config import to_dict  # noqa: E402
+from mtbrl.data import TaskStreams  # noqa: E402
+from mtbrl.envs import make_env, task_set  # noqa: E402
+from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
+from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
+
+
+def mixed_parts(student, teacher, z, mix: str):
+    """(q1, sample, perturb) of Eq. 17 with G, xi, Q from the student or the teacher (mix 'STS')."""
+    zz = lambda c: z.expand(*c.shape[:-1], -1)  # noqa: E731
+
+    def sample(c):
+        if mix[0] == "T":
+            return teacher.vae.sample(c)
+        nu = torch.randn(*c.shape[:-1], student.nu_dim).clamp(-0.5, 0.5)
+        return student.generate(c, nu, zz(c))
+
+    def perturb(c, a):
+        if mix[1] == "T":
+            return teacher.actor(c, a)
+        return (a + student.phi * student.perturbation(c, a, zz(c))).clamp(-student.max_action,
+                                                                          student.max_action)
+
+    def q1(c, a):
+        return teacher.q1(c, a) if mix[2] == "T" else student.value(c, a, zz(c))
+
+    return q1, sample, perturb
+
+
+def mean_return(env, parts, n: int, episodes: int) -> float:
+    torch.manual_seed(0)
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=episode)
+        done, total = False, 0.0
+        while not done:
+            with torch.no_grad():
+                cond = torch.as_tensor(obs, dtype=torch.float32).reshape(1, 1, -1)
+                action = select_action(*parts, cond, n).reshape(-1).numpy()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, done = total + float(reward), terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", required=True, help="workspace with stages 0-1 of the preset")
+    parser.add_argument("--preset", default="quickstart")
+    parser.add_argument("--distribution", default="HalfCheetahVel")
+    parser.add_argument("--at", default="2000,4000", help="training steps to score at")
+    parser.add_argument("--tasks", default="4,8", help="training-task indices")
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
+                                          method="full")
+    k, at = len(keys), sorted(int(s) for s in args.at.split(","))
+    tasks, store = task_set(args.distribution, "train"), ArtifactStore(args.root)
+    indices = [int(t) for t in args.tasks.split(",")]
+    teachers = {i: load_bcq(store, keys[i]["bcq"], cfg) for i in indices}
+    held, n = TaskStreams(algo.batches, range(k), seed=7), cfg.teachers.bcq.n_candidates
+    start = time.time()
+    for step in range(1, at[-1] + 1):
+        metrics = algo.train_step()
+        if step not in at:
+            continue
+        student = algo.students.eval()
+        with torch.no_grad():
+            z = student.encoder(held.sample(256).context().reshape(k, 256, -1)).mean
+        print(f"step {step} ({time.time() - start:.0f} s): g_loss {metrics['g_loss']:.3f}, "
+              f"q_loss {metrics['q_loss']:.2f}, xi_loss {metrics['xi_loss']:.3f}", flush=True)
+        for i in indices:
+            env = make_env(args.distribution, task=tasks[i], horizon=cfg.evaluation.horizon,
+                           **to_dict(cfg.env))
+            row = [f"G{m[0]}xi{m[1]}Q{m[2]} "
+                   f"{mean_return(env, mixed_parts(student, teachers[i], z[i], m), n, args.episodes):.0f}"
+                   for m in ("".join(p) for p in itertools.product("ST", repeat=3))]
+            print(f"  training task {i} ({tasks[i]}): " + ", ".join(row), flush=True)
+        student.train()
+
+
+if __name__ == "__main__":
+    main()

@@ -67,14 +67,13 @@ def workspace_algorithm(root: str, preset: str, distribution: str, overrides: li
                         method: str | None = None, address: str | None = None):
     """(cfg, teacher keys, stage-2 algorithm over every training task) of a workspace whose
     stages 0-1 are made if missing; `overrides` are `--set KEY=VALUE` strings."""
-    from mtbrl.cli import parse_override
+    from mtbrl.cli import apply_sets
     from mtbrl.config import load_preset
     from mtbrl.pipeline.stage2 import build_algorithm
     from mtbrl.pipeline.stages import ensure_stages
 
     top = {"method": method} if method else {}
-    cfg = load_preset(preset, distribution, **top).replace(
-        dict(parse_override(s) for s in overrides), "--set")
+    cfg = apply_sets(load_preset(preset, distribution, **top), overrides)
     stages = ensure_stages(cfg, root, address=address, show=False)
     keys = [s["keys"] for s in stages.teachers]
     return cfg, keys, build_algorithm(cfg, root, stages.data_dir, keys, list(range(len(keys))))

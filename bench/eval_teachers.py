@@ -20,7 +20,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mtbrl.cli import parse_override  # noqa: E402
+from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset, to_dict  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
@@ -64,8 +64,7 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     cfg = load_preset(args.preset, "HalfCheetahVel", data_seed=args.data_seed)
-    if args.set:
-        cfg = cfg.replace(dict(parse_override(s) for s in args.set), where="--set")
+    cfg = apply_sets(cfg, args.set)
     data = collection_dir(args.root, cfg)
     store = ArtifactStore(args.root)
     print("| task | g | random return (|v-g|) | zero action | SAC data, final | data upside down | "

@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from mtbrl.cli import parse_override  # noqa: E402
+from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
 
@@ -38,8 +38,7 @@ TABLE9 = {"HalfCheetahVel": ((-121.3, 35.3), (-142.7, 29.9)),
 
 def config(distribution: str, tasks: int, critics: list[int], sets: list[str]):
     overrides = {"n_train_tasks": tasks, "collect.sac.q_hidden": critics, "device": "cpu"}
-    overrides.update(parse_override(s) for s in sets)
-    return load_preset("paper", distribution).replace(overrides, where="bench/table9.py")
+    return apply_sets(load_preset("paper", distribution).replace(overrides, where="bench/table9.py"), sets)
 
 
 def row(distribution: str, stages) -> str:

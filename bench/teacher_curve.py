@@ -20,7 +20,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from mtbrl.algos.bcq import BCQ  # noqa: E402
-from mtbrl.cli import parse_override  # noqa: E402
+from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata  # noqa: E402
 from mtbrl.envs import get_distribution  # noqa: E402
@@ -54,8 +54,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = load_preset(args.preset, args.distribution, data_seed=args.data_seed)
-    if args.set:
-        cfg = cfg.replace(dict(parse_override(s) for s in args.set), where="--set")
+    cfg = apply_sets(cfg, args.set)
     bcq_cfg, spec = cfg.teachers.bcq, get_distribution(args.distribution)
     data, tasks = collection_dir(args.root, cfg), train_tasks(cfg)
     members = task_range(args.tasks)

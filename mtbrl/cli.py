@@ -24,10 +24,15 @@ def _stage_config(args):
     top = {"seed": args.seed, "data_seed": args.data_seed}
     if getattr(args, "method", None):
         top["method"] = args.method
-    cfg = load_preset(args.preset, args.distribution, **top)
-    if getattr(args, "set", None):
-        cfg = cfg.replace(dict(parse_override(s) for s in args.set), where="--set")
-    return cfg
+    return apply_sets(load_preset(args.preset, args.distribution, **top), getattr(args, "set", None))
+
+
+def apply_sets(cfg, sets):
+    """`cfg` with the `--set KEY=VALUE` strings `sets` applied (none: `cfg` itself); a bad one
+    raises a ConfigError naming it. What every command and bench/ script that takes --set uses."""
+    if not sets:
+        return cfg
+    return cfg.replace(dict(parse_override(s) for s in sets), where="--set")
 
 
 def parse_override(text: str):

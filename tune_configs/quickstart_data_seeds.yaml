@@ -9,4 +9,4 @@ preset: quickstart
 seeds: [0]
 data_seeds: [1, 2]
 grid:
-  method: {grid_search: [full, contextual_bcq, neither]}
+  method: {grid_search: [full, neither, contextual_bcq]}  # one at a time on 2 cores: the long one last

@@ -178,6 +178,7 @@ class PEARLConfig:
     tau: float = 0.005  # the target V's rate
     policy_mean_reg: float = 1e-3  # weights of mean(mu^2) and mean(log sigma^2) in the policy loss
     policy_log_std_reg: float = 1e-3
+    standardise: bool = False  # as DistillConfig.standardise: s and the context standardised
 
 
 @dataclass(frozen=True)

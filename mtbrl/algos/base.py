@@ -17,6 +17,7 @@ from torch import nn
 
 from mtbrl.algos.policy import ContextPolicy
 from mtbrl.data import MultiTaskBatch, TaskStreams
+from mtbrl.nets import ContextEncoder, Standardiser, fit_if_standardiser
 
 
 class InputStatistics(NamedTuple):
@@ -138,14 +139,25 @@ class Stage2Base:
         observations and of the context transitions (s, a, r, s') with the actions left as they
         are: every worker computes its tasks' moments and `gather` joins them, so any split of
         the tasks over workers gets the same numbers."""
-        contexts = [b.take(torch.arange(len(b))).context() for b in self.batches.batches]
+        contexts = [b.take(torch.arange(len(b))).context().double() for b in self.batches.batches]
         moments = torch.stack([torch.stack([c.mean(0), c.square().mean(0)]) for c in contexts])
         moments = self.parallel.gather(moments.to(self.device)).mean(0)
         mean, std = moments[0], (moments[1] - moments[0].square()).clamp_min(0).sqrt()
+        mean, std = mean.float(), std.float()
         d_obs, d_act = self.batches.obs_dim, self.batches.act_dim
         actions = slice(d_obs, d_obs + d_act)
         mean[actions], std[actions] = 0.0, 1.0
         return InputStatistics(mean[:d_obs], std[:d_obs], mean, std)
+
+    def fit_standardisers(self, encoder: ContextEncoder, obs_inputs: nn.Module) -> None:
+        """Fit the encoder's and the states' standardisers (those that are Standardisers, i.e.
+        where the method's config says `standardise`) to `input_statistics`; nothing, and no
+        collective, where neither is."""
+        if not any(isinstance(m, Standardiser) for m in (encoder.inputs, obs_inputs)):
+            return
+        stats = self.input_statistics()
+        fit_if_standardiser(obs_inputs, stats.obs_mean, stats.obs_std)
+        fit_if_standardiser(encoder.inputs, stats.context_mean, stats.context_std)
 
     def _stateful(self) -> dict[str, Any]:
         """name -> every object with state_dict / load_state_dict that a checkpoint holds."""
@@ -157,6 +169,8 @@ class Stage2Base:
 
     def load_state_dict(self, state: dict) -> None:
         for name, part in self._stateful().items():
+            if name not in state and not part.state_dict():
+                continue  # a part without state (an identity standardiser) an older checkpoint lacks
             part.load_state_dict(state[name])
         self.streams.load_state_dict(state["generators"])
         self.steps = int(state["steps"])

@@ -25,7 +25,7 @@ from mtbrl.algos.bcq import BCQ, select_action
 from mtbrl.algos.policy import EncoderPolicy
 from mtbrl.config import BCQConfig, ContextualBCQConfig
 from mtbrl.data import MultiTaskBatch
-from mtbrl.nets import ContextEncoder, adam, fit_if_standardiser, standardiser
+from mtbrl.nets import ContextEncoder, adam, identity_where_missing, standardiser
 
 
 class ContextualBCQPolicy(EncoderPolicy):
@@ -35,6 +35,10 @@ class ContextualBCQPolicy(EncoderPolicy):
         super().__init__()
         self.encoder, self.bcq, self.obs_inputs = encoder, bcq, obs_inputs
         self.networks = nn.ModuleList([bcq.actor, bcq.critic, bcq.vae])  # moved with the policy
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        identity_where_missing(self, "obs_inputs")
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
@@ -59,9 +63,7 @@ class ContextualBCQ(Stage2Base):
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden,
                                       device=self.device, standardise=cfg.standardise)
         self.obs_inputs = standardiser(obs_dim, cfg.standardise, self.device)
-        stats = self.input_statistics()
-        fit_if_standardiser(self.obs_inputs, stats.obs_mean, stats.obs_std)
-        fit_if_standardiser(self.encoder.inputs, stats.context_mean, stats.context_std)
+        self.fit_standardisers(self.encoder, self.obs_inputs)
         self.bcq = BCQ(obs_dim, act_dim, max_action, bcq_cfg, cond_dim=obs_dim + latent_dim,
                        device=self.device)
         self.encoder_opt = adam(self.encoder.parameters(), bcq_cfg.lr)
@@ -71,7 +73,7 @@ class ContextualBCQ(Stage2Base):
     @property
     def model(self) -> nn.Module:
         return nn.ModuleList([self.encoder, self.bcq.actor, self.bcq.critic, self.bcq.vae,
-                              self.bcq.actor_target, self.bcq.critic_target])
+                              self.bcq.actor_target, self.bcq.critic_target, self.obs_inputs])
 
     def policy(self, device: torch.device | str = "cpu") -> ContextualBCQPolicy:
         """A copy on `device` of what acts: the encoder, the critics, the VAE and xi."""
@@ -80,8 +82,8 @@ class ContextualBCQ(Stage2Base):
                                    copy.deepcopy(self.obs_inputs).to(device)).eval()
 
     def _stateful(self) -> dict:
-        # obs_inputs is fitted to the data at construction: a rebuilt method has it already
-        return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
+        return {"bcq": self.bcq, "encoder": self.encoder, "encoder_opt": self.encoder_opt,
+                "obs_inputs": self.obs_inputs}
 
     def train_step(self) -> dict[str, float]:
         bcq, k_l = self.bcq, len(self.local)

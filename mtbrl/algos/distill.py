@@ -76,7 +76,7 @@ class MBMLDistill(Stage2Base):
         self.cfg, self.variant = cfg, variant
         self.k = self.parallel.n_tasks
         self.mine = torch.tensor(self.local, device=self.device)
-        self.students.fit_standardisers(self.input_statistics())
+        self.fit_standardisers(students.encoder, students.obs_inputs)
         self.opt = adam(students.parameters(), cfg.lr)
         if cfg.compile:
             self._compile()

@@ -3,7 +3,8 @@ and the context encoder; context and RL batch are both sampled from each task's 
 critic loss and the KL term train the encoder (line 11); the policy and V see z without
 gradient, as in PEARL's code. It is evaluated by the shared Alg. 5 evaluator (the mean of
 episodes report_from..end), where the official PEARL reported its last evaluation trajectory's
-return."""
+return. With `cfg.standardise`, s and the encoder's transitions are standardised as the full
+model's (algos/policy.py, Students)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from mtbrl.algos.policy import EncoderPolicy
 from mtbrl.algos.sac import TanhGaussianPolicy
 from mtbrl.config import PEARLConfig
 from mtbrl.data import MultiTaskBatch
-from mtbrl.nets import ContextEncoder, EnsembleMLP, adam, kl_standard_normal, soft_update
+from mtbrl.nets import (ContextEncoder, EnsembleMLP, adam, identity_where_missing, kl_standard_normal,
+                        soft_update, standardiser)
 
 
 class PEARLSoftActorCritic:
@@ -77,13 +79,18 @@ class PEARLSoftActorCritic:
 class PEARLPolicy(EncoderPolicy):
     """The ContextPolicy of PEARL: the SAC policy's mean action on (s, z)."""
 
-    def __init__(self, encoder: ContextEncoder, sac: PEARLSoftActorCritic):
+    def __init__(self, encoder: ContextEncoder, sac: PEARLSoftActorCritic, obs_inputs: nn.Module):
         super().__init__()
-        self.encoder, self.policy = encoder, sac.policy
+        self.encoder, self.policy, self.obs_inputs = encoder, sac.policy, obs_inputs
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        identity_where_missing(self, "obs_inputs")
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
-        x = torch.cat(self.inputs(obs, z), -1)
+        obs_t, z_t = self.inputs(obs, z)
+        x = torch.cat([self.obs_inputs(obs_t), z_t], -1)
         return self.policy(x, deterministic=True)[0].reshape(-1).cpu().numpy()
 
 
@@ -97,7 +104,9 @@ class BatchPEARL(Stage2Base):
         super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, cfg.latent_dim, encoder_hidden,
-                                      device=self.device)
+                                      device=self.device, standardise=cfg.standardise)
+        self.obs_inputs = standardiser(obs_dim, cfg.standardise, self.device)
+        self.fit_standardisers(self.encoder, self.obs_inputs)
         self.sac = PEARLSoftActorCritic(obs_dim + cfg.latent_dim, act_dim, max_action, cfg, lr,
                                         device=self.device)
         self.encoder_opt = adam(self.encoder.parameters(), lr)
@@ -107,14 +116,15 @@ class BatchPEARL(Stage2Base):
 
     @property
     def model(self) -> nn.Module:
-        return nn.ModuleList([self.encoder, *self.sac.networks()])
+        return nn.ModuleList([self.encoder, *self.sac.networks(), self.obs_inputs])
 
     def policy(self, device: torch.device | str = "cpu") -> PEARLPolicy:
         """A copy on `device` of what acts: the encoder and the SAC policy."""
-        return copy.deepcopy(PEARLPolicy(self.encoder, self.sac)).to(device).eval()
+        return copy.deepcopy(PEARLPolicy(self.encoder, self.sac, self.obs_inputs)).to(device).eval()
 
     def _stateful(self) -> dict:
-        return {"sac": self.sac, "encoder": self.encoder, "encoder_opt": self.encoder_opt}
+        return {"sac": self.sac, "encoder": self.encoder, "encoder_opt": self.encoder_opt,
+                "obs_inputs": self.obs_inputs}
 
     def train_step(self) -> dict[str, float]:
         """One step of PEARL's _take_step order: encoder and Q (Q's loss plus the KL), V, the
@@ -126,8 +136,9 @@ class BatchPEARL(Stage2Base):
         noise = self.streams.draw(lambda g: torch.randn(self.cfg.latent_dim, generator=g))
         z = posterior.rsample(noise)[:, None].expand(k_l, self.cfg.batch_size, -1)  # line 6
         flat = lambda t: t.reshape(-1, t.shape[-1])  # noqa: E731
-        x = flat(torch.cat([batch.obs, z], -1))
-        x_fixed, next_x = x.detach(), flat(torch.cat([batch.next_obs, z.detach()], -1))
+        x = flat(torch.cat([self.obs_inputs(batch.obs), z], -1))
+        x_fixed = x.detach()
+        next_x = flat(torch.cat([self.obs_inputs(batch.next_obs), z.detach()], -1))
         action, logp, mean, log_std = sac.policy.sample(x_fixed)  # before Q's step, as PEARL
         action, logp = action[0], logp[0]
         q_loss = sac.q_loss(x, flat(batch.action), flat(batch.reward), next_x,

@@ -16,7 +16,7 @@ from torch import nn
 
 from mtbrl.algos.bcq import select_action
 from mtbrl.config import DistillConfig
-from mtbrl.nets import (MLP, ContextEncoder, Gaussian, fit_if_standardiser, fold_into_first_layer,
+from mtbrl.nets import (MLP, ContextEncoder, Gaussian, fold_into_first_layer, identity_where_missing,
                         module_device, standardiser)
 
 
@@ -58,9 +58,9 @@ class Students(EncoderPolicy):
     max_action * tanh heads, xi_D applied as a_hat + phi * xi_D (SPEC.md, Stage 2).
 
     With `cfg.standardise` every network reads s (and q_phi its whole transition but a)
-    standardised by the training data's statistics (`fit_standardisers`); not in the official
-    code, whose networks read raw observations: at the quickstart's sizes it is what lets G_D
-    fit the teachers' decoders in 2,000 steps (docs/benchmarks.md)."""
+    standardised by the training data's statistics (fitted by the method, `Stage2Base.
+    fit_standardisers`); not in the official code, whose networks read raw observations: at the
+    quickstart's sizes it halves G_D's error against the teachers' decoders (docs/benchmarks.md)."""
 
     def __init__(self, obs_dim: int, act_dim: int, max_action: float, cfg: DistillConfig,
                  phi: float = 0.05, n_candidates: int | None = None,
@@ -76,10 +76,9 @@ class Students(EncoderPolicy):
         self.g = MLP(obs_dim + nu_dim + latent, cfg.g_hidden, act_dim, cfg.init, device=device)
         self.xi = MLP(obs_dim + act_dim + latent, cfg.xi_hidden, act_dim, cfg.init, device=device)
 
-    def fit_standardisers(self, stats) -> None:
-        """Fit the input standardisers (where `cfg.standardise`) to `InputStatistics`."""
-        fit_if_standardiser(self.obs_inputs, stats.obs_mean, stats.obs_std)
-        fit_if_standardiser(self.encoder.inputs, stats.context_mean, stats.context_std)
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        identity_where_missing(self, "obs_inputs")
 
     def raw_value_net(self) -> MLP:
         """A copy of Q_D's MLP that reads raw (s, a, z): the standardisation folded in."""

@@ -6,10 +6,11 @@ from mtbrl.nets.device import autocast, module_device, resolve_device
 from mtbrl.nets.ensemble import EnsembleLinear, EnsembleMLP, concat_ensembles
 from mtbrl.nets.mlp import MLP, adam, soft_update
 from mtbrl.nets.standardise import (Standardiser, fit_if_standardiser, fold_into_first_layer,
-                                    standardiser)
+                                    identity_where_missing, standardiser)
 from mtbrl.nets.vae import ConditionalVAE
 
 __all__ = ["MLP", "adam", "soft_update", "EnsembleLinear", "EnsembleMLP", "concat_ensembles", "ConditionalVAE",
            "ContextEncoder", "Gaussian", "kl_divergence", "kl_standard_normal",
            "product_of_gaussians", "standard_normal", "Standardiser", "fit_if_standardiser", "fold_into_first_layer",
+           "identity_where_missing",
            "standardiser", "autocast", "module_device", "resolve_device"]

@@ -10,7 +10,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from mtbrl.nets.mlp import MLP
-from mtbrl.nets.standardise import standardiser
+from mtbrl.nets.standardise import identity_where_missing, standardiser
 
 
 class Gaussian(NamedTuple):
@@ -79,6 +79,10 @@ class ContextEncoder(nn.Module):
         self.transition_dim = transition_dim
         self.inputs = standardiser(transition_dim, standardise, device)
         self.net = MLP(transition_dim, hidden, 2 * latent_dim, init, device=device)
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        identity_where_missing(self, "inputs")
 
     def factors(self, context: torch.Tensor) -> Gaussian:
         mean, raw = self.net(self.inputs(context)).chunk(2, dim=-1)

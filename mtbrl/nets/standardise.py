@@ -37,6 +37,14 @@ def standardiser(dim: int, enabled: bool, device: torch.device | str | None = No
     return Standardiser(dim, device) if enabled else nn.Identity()
 
 
+def identity_where_missing(module: nn.Module, *names: str) -> None:
+    """For `__setstate__`: a module pickled before it had the input standardisers `names` gets
+    the identity for each (what it computed then), so old policy files still load."""
+    for name in names:
+        if name not in module._modules:
+            module._modules[name] = nn.Identity()
+
+
 def fit_if_standardiser(module: nn.Module, mean: torch.Tensor, std: torch.Tensor) -> None:
     """`module.fit(mean, std)` where `module` is a Standardiser; nothing for the identity."""
     if isinstance(module, Standardiser):

@@ -28,9 +28,9 @@ defaults:
     reward_ensemble: {members: 10, hidden: [64], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}
   distill:
-    # G_D must match the teachers' decoders to ~0.005 per dimension before the policy runs, and
-    # must use z: 512-wide, lr 3e-3 and the KL averaged over tasks (a less squeezed z) get there
-    # in 2,000 steps; 128-wide, lr 3e-4 and the KL summed stand still (docs/benchmarks.md).
+    # G_D must match the teachers' decoders closely before the policy runs, and must use z:
+    # 512-wide, lr 3e-3 and the KL averaged over tasks (a less squeezed z); 128-wide, lr 3e-4 and
+    # the KL summed stand still (docs/benchmarks.md).
     lr: 3.0e-3
     kl_reduction: mean
     # states standardised by the data's statistics (not the official code): the 60K data's
@@ -47,10 +47,10 @@ defaults:
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
     batch_size: 128  # per task per step (the official in_mdp_batch_size)
-  pearl: {latent_dim: 5, hidden: [128, 128, 128]}
+  pearl: {latent_dim: 5, hidden: [128, 128, 128], standardise: true}  # the same inputs
   # 4,000 steps: at 2,000 G_D (standardised) is at 0.026 per dimension and the students stand
-  # where their teachers run; at 4,000 (0.019) they run as the teachers do on training tasks
-  # (bench/ hybrids in docs/benchmarks.md). A learning curve of 10 points: every 4th epoch
+  # where their teachers run; at 4,000 they run as the teachers do on training tasks
+  # (bench/student_parts.py in docs/benchmarks.md). A learning curve of 10 points: every 4th epoch
   # episode 2 of 2 on the 8 test tasks (the context of episode 1 already inferring the task),
   # the full protocol after the last epoch.
   stage2: {epochs: 40, steps_per_epoch: 100, eval_every: 4}

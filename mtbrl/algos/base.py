@@ -139,11 +139,10 @@ class Stage2Base:
         observations and of the context transitions (s, a, r, s') with the actions left as they
         are: every worker computes its tasks' moments and `gather` joins them, so any split of
         the tasks over workers gets the same numbers."""
-        contexts = [b.take(torch.arange(len(b))).context().double() for b in self.batches.batches]
+        contexts = [b.take(torch.arange(len(b))).context() for b in self.batches.batches]
         moments = torch.stack([torch.stack([c.mean(0), c.square().mean(0)]) for c in contexts])
         moments = self.parallel.gather(moments.to(self.device)).mean(0)
         mean, std = moments[0], (moments[1] - moments[0].square()).clamp_min(0).sqrt()
-        mean, std = mean.float(), std.float()
         d_obs, d_act = self.batches.obs_dim, self.batches.act_dim
         actions = slice(d_obs, d_obs + d_act)
         mean[actions], std[actions] = 0.0, 1.0

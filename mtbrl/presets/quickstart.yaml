@@ -1,5 +1,6 @@
-# HalfCheetahVel end to end in about 45 minutes on 2 CPU cores (43.5 from a clean clone): the
-# 30-minute target does not hold teachers that reach their data (issue 14, docs/benchmarks.md).
+# HalfCheetahVel end to end on 2 CPU cores: 17 min of stages 0-1 with the cores to itself, then
+# three 4,000-step stage-2 trials one at a time (106.7 min in all from a clean clone of ed22585
+# while other runs shared the cores): over the 30-minute target (issue 14, docs/benchmarks.md).
 # Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:

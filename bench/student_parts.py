@@ -26,6 +26,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import workspace_algorithm  # noqa: E402
 
 from mtbrl.algos.bcq import select_action  # noqa: E402
+from mtbrl.algos.online import rollout  # noqa: E402
 from mtbrl.config import to_dict  # noqa: E402
 from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
@@ -56,19 +57,13 @@ def mixed_parts(student, teacher, z, mix: str):
 
 
 def mean_return(env, parts, n: int, episodes: int) -> float:
+    @torch.no_grad()
+    def act(obs):
+        cond = torch.as_tensor(obs, dtype=torch.float32).reshape(1, 1, -1)
+        return select_action(*parts, cond, n).reshape(-1).numpy()
+
     torch.manual_seed(0)
-    returns = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=episode)
-        done, total = False, 0.0
-        while not done:
-            with torch.no_grad():
-                cond = torch.as_tensor(obs, dtype=torch.float32).reshape(1, 1, -1)
-                action = select_action(*parts, cond, n).reshape(-1).numpy()
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total, done = total + float(reward), terminated or truncated
-        returns.append(total)
-    return float(np.mean(returns))
+    return float(np.mean(rollout(env, act, episodes, seed=0)))
 
 
 def main() -> None:

@@ -1,0 +1,83 @@
+"""How right are the relabelled rewards? For a workspace's stage-1 reward ensembles (Alg. 3): per
+pair (ensemble of task i, transitions of task j), the fraction accepted at the distribution's
+threshold and, on HalfCheetahVel, the mean absolute error of the relabelled reward against the
+true reward of task i, over all and over the accepted transitions. Tasks sorted by parameter.
+A diagnostic of docs/benchmarks.md (issue 14).
+
+    python bench/relabel_probe.py --root WORKSPACE [--preset quickstart] [--set KEY=VALUE ...]
+
+HalfCheetahVel's reward is -|v - g| - 0.05 |a|^2: a transition of task j gives |v - g_j| exactly
+(its own reward and action); the sign of v - g_j is read from the torso's displacement, so the true
+reward of every other task i follows. Other distributions print the acceptance only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from common import workspace_algorithm  # noqa: E402
+
+
+def cheetah_velocity(obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
+                     next_obs: np.ndarray, g: float, dt: float = 0.05) -> np.ndarray:
+    """v of each transition of task g: g +- (its |v - g|), the sign the torso's displacement's."""
+    gap = -(reward + 0.05 * np.square(action).sum(-1))
+    approx = (next_obs[:, -3] - obs[:, -3]) / dt
+    return np.where(np.abs(g + gap - approx) < np.abs(g - gap - approx), g + gap, g - gap)
+
+
+def table(title: str, values: np.ndarray, params: np.ndarray, order: np.ndarray) -> str:
+    head = "ensemble \\ data " + " ".join(f"{params[j]:6.2f}" for j in order)
+    rows = [f"{params[i]:16.2f} " + " ".join(f"{values[i, j]:6.2f}" for j in order) for i in order]
+    return "\n".join([title, head, *rows])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", required=True, help="workspace with stages 0-1 (made if missing)")
+    parser.add_argument("--preset", default="quickstart")
+    parser.add_argument("--distribution", default="HalfCheetahVel")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--transitions", type=int, default=2000, help="per task")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    cfg, _, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set)
+    batches = algo.batches.batches
+    params = np.array([float(np.ravel(b.metadata["task"])[0]) for b in batches])
+    order, k = np.argsort(params), len(batches)
+    accepted, error, error_accepted = (np.full((k, k), np.nan) for _ in range(3))
+    rng = np.random.default_rng(0)
+    for j, b in enumerate(batches):
+        idx = torch.as_tensor(rng.choice(len(b), min(args.transitions, len(b)), replace=False))
+        obs, act, nxt = b.obs[idx], b.action[idx], b.next_obs[idx]
+        reward, _, ok = algo.relabeller(obs, act, nxt, cfg.distill.reward_threshold,
+                                        cfg.distill.next_state_threshold)
+        accepted[:, j] = ok.float().mean(1).numpy()
+        if args.distribution == "HalfCheetahVel":
+            a = act.numpy()
+            v = cheetah_velocity(obs.numpy(), a, b.reward[idx, 0].numpy(), nxt.numpy(), params[j])
+            for i in range(k):
+                err = np.abs(reward[i, :, 0].numpy() + np.abs(v - params[i]) + 0.05 * np.square(a).sum(-1))
+                error[i, j] = err.mean()
+                mask = ok[i].numpy()
+                error_accepted[i, j] = err[mask].mean() if mask.any() else np.nan
+    print(f"{args.distribution}, {cfg.teachers.reward_ensemble}; threshold {cfg.distill.reward_threshold}")
+    print(table("fraction accepted", accepted, params, order))
+    if args.distribution == "HalfCheetahVel":
+        print(table("|relabelled - true reward|, all", error, params, order))
+        print(table("|relabelled - true reward|, accepted", error_accepted, params, order))
+        off = ~np.eye(k, dtype=bool)
+        print(f"summary: own-task error {np.diag(error).mean():.3f}; other tasks accepted "
+              f"{accepted[off].mean():.2f}, their error {np.nanmean(error_accepted[off]):.3f}")
+
+
+if __name__ == "__main__":
+    main()

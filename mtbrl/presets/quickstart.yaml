@@ -26,11 +26,7 @@ defaults:
       vae_hidden: [128, 128]
       steps: 30000
       eval_every: 2000
-    # 128-128, lr 1e-3, 5K steps: the 64-wide 2K-step ensemble was off by 0.09 on its own task and
-    # by 0.3-0.5 on the faster tasks' transitions it accepted (std < 0.05 while wrong), so the slow
-    # tasks' relabelled contexts carried wrong rewards; this one is off by 0.02 and 0.05-0.08 and
-    # turns down more of what it cannot predict (bench/relabel_probe.py, docs/benchmarks.md)
-    reward_ensemble: {members: 10, hidden: [128, 128], lr: 1.0e-3, steps: 5000}
+    reward_ensemble: {members: 10, hidden: [64], steps: 2000}
     next_state_ensemble: {members: 20, hidden: [128, 128, 128], steps: 4000}
   distill:
     # G_D must match the teachers' decoders closely before the policy runs, and must use z:

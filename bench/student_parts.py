@@ -6,7 +6,9 @@ G (candidates), xi (perturbation) and Q (the choice among candidates) taken from
 teacher. A diagnostic of docs/benchmarks.md (issue 14).
 
     python bench/student_parts.py --root WORKSPACE [--at 2000,4000] [--tasks 4,8]
-        [--episodes 2] [--set distill.standardise=true]
+        [--episodes 2] [--set distill.standardise=true] [--run RUN_DIR]
+
+With --run, the policy of a finished run folder (config.yaml, policy.pt) is scored instead.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import itertools
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -32,6 +35,7 @@ from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
 from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
+from mtbrl.pipeline.train_job import load_policy  # noqa: E402
 
 
 def mixed_parts(student, teacher, z, mix: str):
@@ -75,6 +79,7 @@ def main() -> None:
     parser.add_argument("--tasks", default="4,8", help="training-task indices")
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--run", help="score a finished run folder's policy instead of training")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
@@ -84,16 +89,11 @@ def main() -> None:
     indices = [int(t) for t in args.tasks.split(",")]
     teachers = {i: load_bcq(store, keys[i]["bcq"], cfg) for i in indices}
     held, n = TaskStreams(algo.batches, range(k), seed=7), cfg.teachers.bcq.n_candidates
-    start = time.time()
-    for step in range(1, at[-1] + 1):
-        metrics = algo.train_step()
-        if step not in at:
-            continue
-        student = algo.students.eval()
+
+    def score(student, label: str) -> None:
         with torch.no_grad():
             z = student.encoder(held.sample(256).context().reshape(k, 256, -1)).mean
-        print(f"step {step} ({time.time() - start:.0f} s): g_loss {metrics['g_loss']:.3f}, "
-              f"q_loss {metrics['q_loss']:.2f}, xi_loss {metrics['xi_loss']:.3f}", flush=True)
+        print(label, flush=True)
         for i in indices:
             env = make_env(args.distribution, task=tasks[i], horizon=cfg.evaluation.horizon,
                            **to_dict(cfg.env))
@@ -101,8 +101,19 @@ def main() -> None:
                    f"{mean_return(env, mixed_parts(student, teachers[i], z[i], m), n, args.episodes):.0f}"
                    for m in ("".join(p) for p in itertools.product("ST", repeat=3))]
             print(f"  training task {i} ({tasks[i]}): " + ", ".join(row), flush=True)
-        student.train()
 
+    if args.run:
+        score(load_policy(Path(args.run)), f"finished run {args.run}")
+        return
+    start = time.time()
+    for step in range(1, at[-1] + 1):
+        metrics = algo.train_step()
+        if step not in at:
+            continue
+        student = algo.students.eval()
+        score(student, f"step {step} ({time.time() - start:.0f} s): g_loss {metrics['g_loss']:.3f}, "
+                       f"q_loss {metrics['q_loss']:.2f}, xi_loss {metrics['xi_loss']:.3f}")
+        student.train()
 
 if __name__ == "__main__":
     main()

@@ -28,6 +28,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from common import decoder_targets, workspace_algorithm  # noqa: E402
 
+from mtbrl.algos.online import rollout  # noqa: E402
 from mtbrl.data import TaskStreams  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
 from mtbrl.nets import MLP, adam  # noqa: E402
@@ -46,12 +47,8 @@ def task_codes(kind: str, distribution: str, k: int) -> torch.Tensor:
 
 
 def episode(env, act) -> float:
-    obs, _ = env.reset(seed=0)
-    total, done = 0.0, False
-    while not done:
-        obs, reward, terminated, truncated, _ = env.step(act(obs))
-        total, done = total + float(reward), terminated or truncated
-    return total
+    """One episode's return from reset seed 0 (the same episode for every policy compared)."""
+    return rollout(env, act, 1, seed=0)[0]
 
 
 def main() -> None:

@@ -8,7 +8,8 @@ A diagnostic of docs/benchmarks.md (issue 14).
 
 HalfCheetahVel's reward is -|v - g| - 0.05 |a|^2: a transition of task j gives |v - g_j| exactly
 (its own reward and action); the sign of v - g_j is read from the torso's displacement, so the true
-reward of every other task i follows. Other distributions print the acceptance only.
+reward of every other task i follows. Other distributions print the acceptance only. Last, the
+time of one stage-2 step's relabelling (every task's context through every ensemble) on --threads.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 
 import numpy as np
 import torch
@@ -47,6 +49,7 @@ def main() -> None:
     parser.add_argument("--distribution", default="HalfCheetahVel")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--transitions", type=int, default=2000, help="per task")
+    parser.add_argument("--threads", type=int, default=2, help="for the timing")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg, _, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set)
@@ -77,6 +80,17 @@ def main() -> None:
         off = ~np.eye(k, dtype=bool)
         print(f"summary: own-task error {np.diag(error).mean():.3f}; other tasks accepted "
               f"{accepted[off].mean():.2f}, their error {np.nanmean(error_accepted[off]):.3f}")
+    torch.set_num_threads(args.threads)
+    n = k * cfg.distill.context_size  # one step's contexts, every task's
+    obs, act = torch.cat([b.obs[:cfg.distill.context_size] for b in batches]), \
+        torch.cat([b.action[:cfg.distill.context_size] for b in batches])
+    times = []
+    for _ in range(33):
+        start = time.perf_counter()
+        algo.relabeller(obs, act, obs, cfg.distill.reward_threshold, cfg.distill.next_state_threshold)
+        times.append(time.perf_counter() - start)
+    print(f"relabelling one step's {n} context transitions by {k} ensembles: "
+          f"{np.median(times[3:]) * 1e3:.1f} ms (median, {args.threads} threads)")
 
 
 if __name__ == "__main__":

@@ -115,5 +115,6 @@ def main() -> None:
                        f"q_loss {metrics['q_loss']:.2f}, xi_loss {metrics['xi_loss']:.3f}")
         student.train()
 
+
 if __name__ == "__main__":
     main()

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 import numpy as np
 import torch
@@ -25,13 +24,17 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from common import workspace_algorithm  # noqa: E402
+from common import median_time, workspace_algorithm  # noqa: E402
+
+from mtbrl.envs import make_env  # noqa: E402
 
 
 def cheetah_velocity(obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-                     next_obs: np.ndarray, g: float, dt: float = 0.05) -> np.ndarray:
-    """v of each transition of task g: g +- (its |v - g|), the sign the torso's displacement's."""
-    gap = -(reward + 0.05 * np.square(action).sum(-1))
+                     next_obs: np.ndarray, g: float, dt: float, ctrl: float) -> np.ndarray:
+    """v of each transition of task g: g +- (its |v - g|), the sign the torso's displacement's
+    (the observation's last 3 entries are the torso's position); dt and the control-cost weight
+    `ctrl` are the env's."""
+    gap = -(reward + ctrl * np.square(action).sum(-1))
     approx = (next_obs[:, -3] - obs[:, -3]) / dt
     return np.where(np.abs(g + gap - approx) < np.abs(g - gap - approx), g + gap, g - gap)
 
@@ -57,6 +60,10 @@ def main() -> None:
     params = np.array([float(np.ravel(b.metadata["task"])[0]) for b in batches])
     order, k = np.argsort(params), len(batches)
     accepted, error, error_accepted = (np.full((k, k), np.nan) for _ in range(3))
+    cheetah = args.distribution == "HalfCheetahVel"
+    if cheetah:
+        env = make_env(args.distribution, task=float(params[0])).unwrapped
+        dt, ctrl = env.dt, env._ctrl_cost_weight
     rng = np.random.default_rng(0)
     for j, b in enumerate(batches):
         idx = torch.as_tensor(rng.choice(len(b), min(args.transitions, len(b)), replace=False))
@@ -64,17 +71,18 @@ def main() -> None:
         reward, _, ok = algo.relabeller(obs, act, nxt, cfg.distill.reward_threshold,
                                         cfg.distill.next_state_threshold)
         accepted[:, j] = ok.float().mean(1).numpy()
-        if args.distribution == "HalfCheetahVel":
+        if cheetah:
             a = act.numpy()
-            v = cheetah_velocity(obs.numpy(), a, b.reward[idx, 0].numpy(), nxt.numpy(), params[j])
+            v = cheetah_velocity(obs.numpy(), a, b.reward[idx, 0].numpy(), nxt.numpy(), params[j],
+                                 dt, ctrl)
             for i in range(k):
-                err = np.abs(reward[i, :, 0].numpy() + np.abs(v - params[i]) + 0.05 * np.square(a).sum(-1))
+                err = np.abs(reward[i, :, 0].numpy() + np.abs(v - params[i]) + ctrl * np.square(a).sum(-1))
                 error[i, j] = err.mean()
                 mask = ok[i].numpy()
                 error_accepted[i, j] = err[mask].mean() if mask.any() else np.nan
     print(f"{args.distribution}, {cfg.teachers.reward_ensemble}; threshold {cfg.distill.reward_threshold}")
     print(table("fraction accepted", accepted, params, order))
-    if args.distribution == "HalfCheetahVel":
+    if cheetah:
         print(table("|relabelled - true reward|, all", error, params, order))
         print(table("|relabelled - true reward|, accepted", error_accepted, params, order))
         off = ~np.eye(k, dtype=bool)
@@ -84,13 +92,10 @@ def main() -> None:
     n = k * cfg.distill.context_size  # one step's contexts, every task's
     obs, act = torch.cat([b.obs[:cfg.distill.context_size] for b in batches]), \
         torch.cat([b.action[:cfg.distill.context_size] for b in batches])
-    times = []
-    for _ in range(33):
-        start = time.perf_counter()
-        algo.relabeller(obs, act, obs, cfg.distill.reward_threshold, cfg.distill.next_state_threshold)
-        times.append(time.perf_counter() - start)
+    seconds = median_time(lambda: algo.relabeller(obs, act, obs, cfg.distill.reward_threshold,
+                                                  cfg.distill.next_state_threshold), runs=30, warmup=3)
     print(f"relabelling one step's {n} context transitions by {k} ensembles: "
-          f"{np.median(times[3:]) * 1e3:.1f} ms (median, {args.threads} threads)")
+          f"{seconds * 1e3:.1f} ms (median, {args.threads} threads)")
 
 
 if __name__ == "__main__":

@@ -349,7 +349,9 @@ def test_a_trial_with_a_torch_trainer_reports_to_tune_through_rays_bridge(
     assert len(logs) == 1
     reports = [json.loads(line) for line in logs[0].read_text().splitlines()]
     assert [r["epoch"] for r in reports] == [0, 1]
-    assert all(r["mean_return"] is not None and "checkpoint_path" in r for r in reports)
+    assert all("checkpoint_path" in r for r in reports)
+    # epoch 0's evaluation ran while epoch 1 trained; the last report carries the final one
+    assert reports[-1]["evaluated_epoch"] == 1 and reports[-1]["mean_return"] is not None
     metrics = pd.read_parquet(tiny_root / "results" / "bridge" / "metrics.parquet")
     assert sorted(metrics.epoch) == [0, 0, 1, 1]
     trials = pq.read_table(tiny_root / "results" / "bridge" / "trials.parquet").to_pylist()

@@ -191,13 +191,34 @@ def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from,
     return evaluate_task(policy, env, episodes, report_from, seed)
 
 
-def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
-                    placement_group=None, protocol: EvalConfig | None = None) -> list:
+class Evaluation:
+    """Alg. 5's returns on every evaluation task, under way: Ray remote tasks (`refs`) or
+    already computed in this process (`returns`)."""
+
+    def __init__(self, refs: list | None = None, returns: list | None = None):
+        self._refs, self._returns = refs, returns
+
+    def ready(self) -> bool:
+        """Whether `result()` would return without waiting."""
+        if self._returns is not None:
+            return True
+        _, waiting = ray.wait(self._refs, num_returns=len(self._refs), timeout=0)
+        return not waiting
+
+    def result(self) -> list:
+        if self._returns is None:
+            self._returns = ray.get(self._refs)
+        return self._returns
+
+
+def start_evaluation(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
+                     placement_group=None, protocol: EvalConfig | None = None) -> Evaluation:
     """Alg. 5 on every evaluation task, one Ray remote task of `cpus` CPUs per task (in
     `placement_group` when given: a Tune trial's reservation), or with cpus=None one after
-    another in this process (where no CPU is reserved for child tasks); `protocol` (default
-    cfg.evaluation) says how many episodes on how many tasks. The policy's weights are copied
-    to the CPU first: evaluation runs on CPUs wherever the policy was trained."""
+    another in this process (where no CPU is reserved for child tasks), done before this
+    returns; `protocol` (default cfg.evaluation) says how many episodes on how many tasks.
+    The policy's weights are copied to the CPU first: evaluation runs on CPUs wherever the
+    policy was trained, and training may go on while the remote tasks run."""
     ev = protocol or cfg.evaluation
     tasks = evaluation_tasks(cfg, ev)
     env_options = to_dict(cfg.env)
@@ -205,17 +226,24 @@ def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None
     if cpus is None:
         import mtbrl.envs  # noqa: F401
 
-        return [evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
-                                                              horizon=ev.horizon, **env_options),
-                              ev.episodes, ev.report_from, seed + 1000 * i)
-                for i, task in enumerate(tasks)]
+        return Evaluation(returns=[
+            evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
+                                                          horizon=ev.horizon, **env_options),
+                          ev.episodes, ev.report_from, seed + 1000 * i)
+            for i, task in enumerate(tasks)])
     options = {"num_cpus": cpus}
     if placement_group is not None:
         from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
         options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(placement_group)
     ref = ray.put(policy)
-    return ray.get([_evaluate_remote.options(**options).remote(
-                        ref, cfg.distribution, task, ev.horizon, ev.episodes, ev.report_from,
-                        seed + 1000 * i, env_options)
-                    for i, task in enumerate(tasks)])
+    return Evaluation(refs=[_evaluate_remote.options(**options).remote(
+                               ref, cfg.distribution, task, ev.horizon, ev.episodes,
+                               ev.report_from, seed + 1000 * i, env_options)
+                            for i, task in enumerate(tasks)])
+
+
+def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,
+                    placement_group=None, protocol: EvalConfig | None = None) -> list:
+    """`start_evaluation`'s returns, waited for."""
+    return start_evaluation(policy, cfg, seed, cpus, placement_group, protocol).result()

@@ -27,8 +27,8 @@ from mtbrl.pipeline.distributed import (average_gradients, broadcast_parameters,
                                         make_gather)
 from mtbrl.nets import resolve_device
 from mtbrl.pipeline.runtime import gpu_request, set_torch_threads, task_device
-from mtbrl.pipeline.stage2 import (build_algorithm, evaluate_policy, evaluation_protocol,
-                                   evaluation_tasks, split_tasks)
+from mtbrl.pipeline.eval_queue import EvaluationQueue
+from mtbrl.pipeline.stage2 import build_algorithm, split_tasks
 
 STATE_FILE = "state.pt"
 POLICY_FILE = "policy.pt"
@@ -51,7 +51,7 @@ class LocalSession:
         done = sorted(self.dir.glob("epoch_*")) if self.dir.exists() else []
         yield done[-1] if done else None
 
-    def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list | None = None) -> None:
+    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
         if checkpoint_dir is None:
             return
         target = self.dir / f"epoch_{metrics['epoch']:05d}"
@@ -100,13 +100,14 @@ class TrainSession:
             with ckpt.as_directory() as d:
                 yield Path(d)
 
-    def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list | None = None) -> None:
+    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
         ckpt = None if checkpoint_dir is None else self.train.Checkpoint.from_directory(checkpoint_dir)
         self.train.report(metrics, checkpoint=ckpt)
 
 
 def stage2_loop(config: dict, session) -> None:
-    """Train `cfg.method` for cfg.stage2.epochs epochs; evaluate every eval_every epochs."""
+    """Train `cfg.method` for cfg.stage2.epochs epochs; evaluate every eval_every epochs, while
+    the next epochs train where config["children"] reserves CPUs for it (eval_queue.py)."""
     cfg = config["cfg"]  # the run's config, resolved once (a dict from an older mtbrl)
     cfg = cfg if isinstance(cfg, ExperimentConfig) else from_dict(ExperimentConfig, cfg, "stage2 config")
     rank, world = session.rank, session.world_size
@@ -121,7 +122,7 @@ def stage2_loop(config: dict, session) -> None:
                            device=session.device(cfg.device))
     if parallel:
         broadcast_parameters(algo.model)
-    start_epoch, wall_before, written = 0, 0.0, None
+    start_epoch, wall_before, written, evaluation_state = 0, 0.0, None, None
     with session.checkpoint_dir() as d:
         if d is not None:
             state = load_torch(Path(d) / STATE_FILE)
@@ -129,6 +130,7 @@ def stage2_loop(config: dict, session) -> None:
             start_epoch, wall_before = state["epoch"] + 1, state["wall_s"]
             # rows not yet in the table travel in the checkpoint (older ones: all were written)
             written = state.get("results", {"written": state["epoch"]})
+            evaluation_state = state.get("evaluation")  # an evaluation under way, and its rows
     run_dir = Path(config["run_dir"])
     writer = None
     if rank == 0:
@@ -137,8 +139,20 @@ def stage2_loop(config: dict, session) -> None:
                                        results.results_schema(config["settings"]),
                                        config.get("flush_units", results.FLUSH_UNITS)).start(written)
     ident = config["identity"]
-    start = time.time()
     epochs = cfg.stage2.epochs if algo.trains else 1
+    start = time.time()
+
+    def clock() -> float:  # the run's time so far, resumed runs included
+        return wall_before + time.time() - start
+
+    queue = None
+    if rank == 0:
+        def emit(epoch: int, progress: dict, metrics: dict, evaluations) -> None:
+            writer.add(epoch, results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
+                                                 cfg.evaluation.split), final=epoch == epochs - 1)
+
+        queue = EvaluationQueue(cfg, epochs, config.get("children", {}), emit, clock)
+        queue.load_state_dict(evaluation_state)
     for epoch in range(start_epoch, epochs):
         sums: dict[str, float] = {}
         steps = cfg.stage2.steps_per_epoch if algo.trains else 0
@@ -147,32 +161,26 @@ def stage2_loop(config: dict, session) -> None:
                 sums[k] = sums.get(k, 0.0) + v
         metrics = {k: v / max(steps, 1) for k, v in sums.items()}
         _check(metrics, epoch, cfg)
-        protocol = evaluation_protocol(cfg, epoch, epochs)
-        evaluations = None
-        if protocol is not None and rank == 0:
-            returns = evaluate_policy(algo.policy("cpu"), cfg, seed=cfg.seed * 7919 + epoch,
-                                      protocol=protocol, **config.get("children", {}))
-            evaluations = list(zip(range(len(returns)), evaluation_tasks(cfg, protocol), returns))
         state = algo.state_dict()
         if parallel:  # every rank owns its tasks' generators: collect them all
             merged = {}
             for part in gather_objects(state.get("generators", {})):
                 merged.update(part)
             state["generators"] = merged
-        wall = wall_before + time.time() - start
-        progress = {"epoch": epoch, "gradient_steps": algo.steps, "wall_s": wall}
+        progress = {"epoch": epoch, "gradient_steps": algo.steps}
         report = {**progress, **metrics}
-        if evaluations:
-            report["mean_return"] = sum(e.reported_return for *_, e in evaluations) / len(evaluations)
         if rank == 0:
-            rows = results.epoch_rows(ident, "stage2", progress, metrics, evaluations,
-                                      cfg.evaluation.split)
-            writer.add(epoch, rows, final=epoch == epochs - 1)
+            finished = queue.end_epoch(epoch, progress, metrics, lambda: algo.policy("cpu"))
+            if finished is not None:  # an evaluation finished now (of this epoch or an earlier one)
+                report["evaluated_epoch"], report["mean_return"] = finished
+        wall = report["wall_s"] = clock()
+        if rank == 0:
             with tempfile.TemporaryDirectory() as tmp:
                 save_torch(Path(tmp) / STATE_FILE, {"algo": state, "epoch": epoch, "wall_s": wall,
                                                     "config": to_dict(cfg),
-                                                    "results": writer.state_dict()})
-                session.report(report, Path(tmp), rows=rows)
+                                                    "results": writer.state_dict(),
+                                                    "evaluation": queue.state_dict()})
+                session.report(report, Path(tmp))
         else:
             session.report(report, None)
     if rank == 0:

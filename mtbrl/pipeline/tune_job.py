@@ -49,7 +49,7 @@ class TuneSession:
             with ckpt.as_directory() as d:
                 yield Path(d)
 
-    def report(self, metrics: dict, checkpoint_dir: Path | None, rows: list[dict] | None = None) -> None:
+    def report(self, metrics: dict, checkpoint_dir: Path | None) -> None:
         ckpt = None if checkpoint_dir is None else tune.Checkpoint.from_directory(checkpoint_dir)
         tune.report(metrics, checkpoint=ckpt)  # the rows are in the results table already
 

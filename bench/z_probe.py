@@ -22,6 +22,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from mtbrl.algos.evaluate import run_episode  # noqa: E402
 from mtbrl.config import load_yaml  # noqa: E402
 from mtbrl.data import TaskBatch  # noqa: E402
 from mtbrl.envs import make_env, task_set  # noqa: E402
@@ -74,15 +75,10 @@ def main() -> None:
 
 def episode(env, policy, z: torch.Tensor):
     """One episode with z fixed: (return, posterior of its transitions, mean x velocity or nan)."""
-    obs, _ = env.reset(seed=0)
-    done, total, transitions, speeds = False, 0.0, [], []
-    while not done:
-        action = policy.act(obs, z)
-        nxt, reward, terminated, truncated, info = env.step(action)
-        transitions.append(np.concatenate([obs, action, [reward], nxt]).astype(np.float32))
-        speeds.append(info.get("x_velocity", np.nan))
-        obs, total, done = nxt, total + float(reward), terminated or truncated
-    return total, policy.infer(torch.as_tensor(np.stack(transitions))), float(np.mean(speeds))
+    played = run_episode(policy, env, z, seed=0)
+    speeds = [info.get("x_velocity", np.nan) for info in played.infos]
+    return (played.total, policy.infer(torch.as_tensor(np.stack(played.transitions))),
+            float(np.mean(speeds)))
 
 
 if __name__ == "__main__":

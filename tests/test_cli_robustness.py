@@ -441,6 +441,10 @@ def test_ctrl_c_on_a_sweep_exits_130_and_a_second_driver_is_refused(
     out, err = stdout.read_text(), stderr.read_text()
     assert "trials finished" not in out and "Tuner.restore" not in out + err
     assert err.strip().splitlines()[-1].startswith("mtbrl: interrupted (sweep ctrlc: ")
+    # the trial Tune stopped on Ctrl-C is not counted as finished (Tune counts it terminated)
+    finished = sum(t["status"] == "TERMINATED" for t in
+                   pq.read_table(results / "trials.parquet").to_pylist())
+    assert f"(sweep ctrlc: {finished} of 4 trials finished, 0 failed)" in err, err[-1000:]
     assert err.strip().endswith(f"continue the sweep with: mtbrl sweep {sweep} --root {tiny_root} "
                                 f"--resume --address {address}")
     status = mtbrl("status", str(results), timeout=60)

@@ -26,6 +26,27 @@ class TaskEvaluation:
     context_sizes: list[int] = field(default_factory=list)
 
 
+@dataclass
+class Episode:
+    total: float
+    transitions: list[np.ndarray]  # (s, a, r, s') rows: the context layout
+    infos: list[dict]
+
+
+def run_episode(policy: ContextPolicy, env: gym.Env, z: torch.Tensor, seed: int) -> Episode:
+    """One episode acting with z fixed, from `env.reset(seed=seed)`."""
+    obs, _ = env.reset(seed=seed)
+    done, total, transitions, infos = False, 0.0, [], []
+    while not done:
+        action = policy.act(obs, z)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        transitions.append(np.concatenate([obs, action, [reward], next_obs]).astype(np.float32))
+        infos.append(info)
+        total += float(reward)
+        obs, done = next_obs, terminated or truncated
+    return Episode(total, transitions, infos)
+
+
 def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report_from: int = 3,
                   seed: int = 0) -> TaskEvaluation:
     """Alg. 5 on one task. `policy.infer(context)` of an empty context must give the prior."""
@@ -39,15 +60,9 @@ def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report
         posterior = policy.infer(context)
         z = posterior.sample(generator)
         sizes.append(len(transitions))
-        obs, _ = env.reset(seed=seed + episode)
-        done, total = False, 0.0
-        while not done:
-            action = policy.act(obs, z)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
-            transitions.append(np.concatenate([obs, action, [reward], next_obs]).astype(np.float32))
-            total += float(reward)
-            obs, done = next_obs, terminated or truncated
-        returns.append(total)
+        played = run_episode(policy, env, z, seed + episode)
+        transitions += played.transitions
+        returns.append(played.total)
     reported = float(np.mean(returns[report_from - 1:]))
     return TaskEvaluation(returns, reported, sizes)
 

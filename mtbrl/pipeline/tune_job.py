@@ -23,6 +23,7 @@ from ray import tune
 from mtbrl.data.results import smoothed_last
 from mtbrl.errors import Interrupted
 from mtbrl.pipeline import results
+from mtbrl.pipeline.status import read_trials
 from mtbrl.pipeline.trials import TRIAL_KEY, Plan, Trial
 
 TRIAL_STARTS = "trial_starts.log"
@@ -346,9 +347,13 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
     outcome = [(plan.name(r.config)[1], None if r.error is None else error_line(r.error))
                for r in grid]
     failed = sum(e is not None for _, e in outcome)
-    if grid.num_terminated + grid.num_errors < n_trials:  # Tune returns after Ctrl-C, too
-        raise Interrupted(f"sweep {plan.experiment}: {grid.num_terminated} of {n_trials} trials "
-                          f"finished, {grid.num_errors} failed")
+    # Tune returns after Ctrl-C too, and counts the trials it stopped then as terminated: the
+    # finished ones are those the results callback saw complete (trials.parquet)
+    done = sum(t["status"] == "TERMINATED" for t in read_trials(out)) \
+        if (Path(out) / "trials.parquet").exists() else 0
+    if done + failed < n_trials:
+        raise Interrupted(f"sweep {plan.experiment}: {done} of {n_trials} trials finished, "
+                          f"{failed} failed")
     if show:
         print(f"sweep {plan.experiment}: {len(outcome) - failed} trials finished, {failed} failed; "
               f"results in {out}", flush=True)

@@ -58,6 +58,12 @@ def results_rows(methods: tuple[str, ...]) -> list[dict]:
             for m in methods for s in (0, 1) for e in range(3) for t in range(2)]
 
 
+def interruptible() -> None:
+    """A child's Ctrl-C as a terminal gives it: a shell that starts the suite in the background
+    hands its children SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_for(predicate, timeout: float, what: str) -> None:
     deadline = time.time() + timeout
     while time.time() < deadline:
@@ -418,7 +424,8 @@ def test_ctrl_c_on_a_sweep_exits_130_and_a_second_driver_is_refused(
     stdout, stderr = tmp_path / "out.txt", tmp_path / "err.txt"
     with open(stdout, "w") as o, open(stderr, "w") as e:
         proc = subprocess.Popen([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
-                                 str(tiny_root), "--address", address], stdout=o, stderr=e, env=ENV)
+                                 str(tiny_root), "--address", address], stdout=o, stderr=e, env=ENV,
+                                preexec_fn=interruptible)
     try:
         def running() -> bool:
             try:
@@ -461,7 +468,7 @@ def test_ctrl_c_on_distill_exits_130_saying_how_to_continue(ray_session, tiny_da
     stdout, stderr = tmp_path / "out.txt", tmp_path / "err.txt"
     with open(stdout, "w") as o, open(stderr, "w") as e:
         proc = subprocess.Popen([sys.executable, "-m", "mtbrl.cli", *args], stdout=o, stderr=e,
-                                env=ENV)
+                                env=ENV, preexec_fn=interruptible)
     try:
         wait_for(lambda: "[full] epoch 1/40" in stdout.read_text(), 300, "the first epoch")
         proc.send_signal(signal.SIGINT)

@@ -379,6 +379,26 @@ def test_status_shows_a_dead_drivers_trials_as_interrupted_and_counts_every_tria
     assert out.stdout.splitlines()[0] == f"{tmp_path.name}: 4 trials — 1 running, 1 terminated, 2 not started"
 
 
+def test_status_names_the_settings_that_tell_same_named_trials_apart(tmp_path):
+    import pyarrow as pa
+
+    from mtbrl.pipeline.results import write_table
+    from mtbrl.pipeline.tune_job import TRIAL_SCHEMA
+
+    # one method on two data seeds: both names read HalfCheetahVel-full-seed0-<hash>
+    rows = [{"experiment": "x", "trial_id": f"HalfCheetahVel-full-seed0-{h}", "status": "TERMINATED",
+             "params": json.dumps({"distribution": "HalfCheetahVel", "method": "full", "seed": 0,
+                                   "data_seed": ds, "distill.triplet_margin": 2.0}),
+             "epochs_done": 1, "final_return": r}
+            for h, ds, r in (("aaa", 1, -400.0), ("bbb", 2, -500.0))]
+    write_table(tmp_path / "trials.parquet", pa.Table.from_pylist(
+        [{c: r.get(c) for c in TRIAL_SCHEMA.names} for r in rows], schema=TRIAL_SCHEMA))
+    lines = mtbrl("status", str(tmp_path), timeout=60).stdout.splitlines()
+    assert lines[1].endswith("  settings")
+    assert lines[2].startswith("HalfCheetahVel-full-seed0-aaa") and lines[2].endswith("  data_seed=1")
+    assert lines[3].startswith("HalfCheetahVel-full-seed0-bbb") and lines[3].endswith("  data_seed=2")
+
+
 def test_plot_with_nothing_drawn_exits_non_zero(tmp_path):
     from mtbrl.pipeline.results import to_table, write_table
 

@@ -15,6 +15,7 @@ from mtbrl.errors import DataError
 from mtbrl.fileio import is_locked, read_parquet
 
 LIVE_STATES = ("RUNNING", "PENDING", "PAUSED")
+NAMED = ("distribution", "method", "seed")  # what a trial's name spells out (trials.trial_name)
 
 
 def read_trials(directory: str | Path) -> list[dict]:
@@ -65,15 +66,38 @@ def print_status(directory: str | Path, top: int = 5) -> None:
     ranked = sorted((t for t in trials if t.get("final_return") is not None),
                     key=lambda t: t["final_return"], reverse=True)[:top]
     if ranked:
-        print(f"{'trial':<48} {'status':<11} {'epochs':>6} {'final':>9} {'smoothed':>9}")
+        shown = varying(trials)
+        print(f"{'trial':<48} {'status':<11} {'epochs':>6} {'final':>9} {'smoothed':>9}"
+              + ("  settings" if shown else ""))
         for t in ranked:
             print(f"{t['trial_id']:<48} {t['status']:<11} {t['epochs_done'] or 0:>6} "
-                  f"{t['final_return']:>9.1f} {_num(t.get('smoothed_return')):>9}")
+                  f"{t['final_return']:>9.1f} {_num(t.get('smoothed_return')):>9}"
+                  + (f"  {_settings(t, shown)}" if shown else ""))
     for t in trials:
         if t["status"] == "ERROR":
             print(f"error in {t['trial_id']}: {t.get('error')} ({json.loads(t['params'])})")
     if not driver_alive(directory) and any(t["status"] == "INTERRUPTED" for t in trials):
         print(f"no sweep is running on {directory}; `mtbrl resume {directory}` continues it")
+
+
+def varying(trials: list[dict]) -> list[str]:
+    """The trials' parameters that differ between them and that their names do not spell out
+    (a name gives the distribution, the method and the seed): e.g. the data seed."""
+    params = [_params(t) for t in trials]
+    keys = sorted({k for p in params for k in p} - set(NAMED))
+    return [k for k in keys if len({json.dumps(p.get(k), sort_keys=True) for p in params}) > 1]
+
+
+def _params(trial: dict) -> dict:
+    try:
+        return json.loads(trial.get("params") or "{}")
+    except ValueError:
+        return {}
+
+
+def _settings(trial: dict, keys: list[str]) -> str:
+    params = _params(trial)
+    return " ".join(f"{k}={json.dumps(params.get(k))}" for k in keys)
 
 
 def _num(value) -> str:

@@ -24,6 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.pipeline.runtime import ensure_ray  # noqa: E402
+from mtbrl.pipeline.stage2 import evaluation_protocol  # noqa: E402
 from mtbrl.pipeline.stages import ensure_stages  # noqa: E402
 from mtbrl.pipeline.train_job import run_stage2  # noqa: E402
 
@@ -45,7 +46,7 @@ def main() -> None:
         {"stage2.epochs": args.epochs, "stage2.eval_every": args.eval_every}), args.set)
     ensure_ray(num_cpus=args.cpus)
     stages = ensure_stages(cfg, args.root, show=False)
-    n_evals = len(range(args.eval_every - 1, args.epochs - 1, args.eval_every)) + 1
+    n_evals = sum(evaluation_protocol(cfg, e, args.epochs) is not None for e in range(args.epochs))
     print(f"{args.method} on {args.distribution}: {args.epochs} epochs x "
           f"{cfg.stage2.steps_per_epoch} steps, {n_evals} evaluations", flush=True)
     seconds, rows = {}, {}

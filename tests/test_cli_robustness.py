@@ -353,17 +353,21 @@ def test_files_get_the_mode_the_umask_gives(tmp_path, umask, mode):
 
 # --- item 8: status after a crash, plot with nothing drawn, MUJOCO_LOG.TXT ----------------
 
-def test_status_shows_a_dead_drivers_trials_as_interrupted_and_counts_every_trial(tmp_path):
+def write_trials(folder: Path, rows: list[dict]) -> None:
+    """A hand-made trials.parquet: the given columns of each row, null elsewhere."""
     import pyarrow as pa
 
     from mtbrl.pipeline.results import write_table
     from mtbrl.pipeline.tune_job import TRIAL_SCHEMA
 
-    rows = [{"experiment": "x", "trial_id": f"t{i}", "status": s, "params": "{}", "epochs_done": 1,
-             "final_return": -1.0 * i, "best_return": -1.0 * i}
-            for i, s in enumerate(("TERMINATED", "RUNNING"))]
-    write_table(tmp_path / "trials.parquet", pa.Table.from_pylist(
+    write_table(folder / "trials.parquet", pa.Table.from_pylist(
         [{c: r.get(c) for c in TRIAL_SCHEMA.names} for r in rows], schema=TRIAL_SCHEMA))
+
+
+def test_status_shows_a_dead_drivers_trials_as_interrupted_and_counts_every_trial(tmp_path):
+    write_trials(tmp_path, [{"experiment": "x", "trial_id": f"t{i}", "status": s, "params": "{}",
+                             "epochs_done": 1, "final_return": -1.0 * i, "best_return": -1.0 * i}
+                            for i, s in enumerate(("TERMINATED", "RUNNING"))])
     (tmp_path / "sweep.json").write_text(json.dumps({"experiment": "x", "trials": 4}))
     out = mtbrl("status", str(tmp_path), timeout=60)
     assert out.returncode == 0, out.stderr
@@ -380,19 +384,12 @@ def test_status_shows_a_dead_drivers_trials_as_interrupted_and_counts_every_tria
 
 
 def test_status_names_the_settings_that_tell_same_named_trials_apart(tmp_path):
-    import pyarrow as pa
-
-    from mtbrl.pipeline.results import write_table
-    from mtbrl.pipeline.tune_job import TRIAL_SCHEMA
-
     # one method on two data seeds: both names read HalfCheetahVel-full-seed0-<hash>
-    rows = [{"experiment": "x", "trial_id": f"HalfCheetahVel-full-seed0-{h}", "status": "TERMINATED",
+    write_trials(tmp_path, [{"experiment": "x", "trial_id": f"HalfCheetahVel-full-seed0-{h}", "status": "TERMINATED",
              "params": json.dumps({"distribution": "HalfCheetahVel", "method": "full", "seed": 0,
                                    "data_seed": ds, "distill.triplet_margin": 2.0}),
              "epochs_done": 1, "final_return": r}
-            for h, ds, r in (("aaa", 1, -400.0), ("bbb", 2, -500.0))]
-    write_table(tmp_path / "trials.parquet", pa.Table.from_pylist(
-        [{c: r.get(c) for c in TRIAL_SCHEMA.names} for r in rows], schema=TRIAL_SCHEMA))
+            for h, ds, r in (("aaa", 1, -400.0), ("bbb", 2, -500.0))])
     lines = mtbrl("status", str(tmp_path), timeout=60).stdout.splitlines()
     assert lines[1].endswith("  settings")
     assert lines[2].startswith("HalfCheetahVel-full-seed0-aaa") and lines[2].endswith("  data_seed=1")

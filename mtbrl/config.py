@@ -299,9 +299,25 @@ def distribution_constants(distribution: str) -> dict:
             "transfer": {"env_steps": spec.transfer_env_steps}}
 
 
+# The lengths a smaller preset may set for every distribution at once, as (section, key): a
+# preset scales them down, never beyond the distribution's own (UmazeGoal-M keeps 30K of its SAC's
+# 60K steps where the quickstart keeps 60K of HalfCheetahVel's).
+CAPPED = (("collect", "interactions"), ("collect", "sac_steps"), ("teachers", "bcq", "steps"))
+
+
+def _cap(data: dict, constants: dict) -> dict:
+    """`data` with each CAPPED length at most the distribution's constant."""
+    for path in CAPPED:
+        node, limit = data, constants
+        for key in path[:-1]:
+            node, limit = node[key], limit[key]
+        node[path[-1]] = min(node[path[-1]], limit[path[-1]])
+    return data
+
+
 def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
     """The distribution's constants, then the preset's defaults and its per-distribution
-    overrides, then `top` keys."""
+    overrides (each CAPPED length at most the constant), then `top` keys (uncapped)."""
     constants = distribution_constants(distribution)
     path = preset_path(preset)
     raw = yaml.safe_load(path.read_text()) or {}
@@ -309,8 +325,8 @@ def load_preset(preset: str, distribution: str, **top: Any) -> ExperimentConfig:
     if unknown:
         raise ConfigError(f"{path.name}: unknown key '{sorted(unknown)[0]}'; "
                           "expected one of: defaults, distributions")
-    data = _merge(_merge(constants, raw.get("defaults", {})),
-                  (raw.get("distributions") or {}).get(distribution, {}))
+    data = _cap(_merge(_merge(constants, raw.get("defaults", {})),
+                       (raw.get("distributions") or {}).get(distribution, {})), constants)
     data = _merge(data, {"distribution": distribution, "preset": preset, **top})
     return validate(from_dict(ExperimentConfig, data, path.name), path.name)
 

@@ -106,6 +106,24 @@ def test_presets_change_only_scale(preset):
 
 
 @pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])
+def test_presets_never_exceed_a_distributions_lengths(preset):
+    """A preset scales the data and the teachers down, never beyond the distribution's own: the
+    quickstart's 60K transitions are HalfCheetahVel's and UmazeGoal-M keeps its 30K; an explicit
+    override may still go beyond."""
+    for name, spec in DISTRIBUTIONS.items():
+        cfg = load_preset(preset, name)
+        assert cfg.collect.interactions <= spec.interactions
+        assert cfg.collect.sac_steps <= spec.sac_steps
+        assert cfg.teachers.bcq.steps <= spec.bcq_steps
+    if preset == "quickstart":
+        assert load_preset(preset, "HalfCheetahVel").collect.interactions == 60_000
+        assert load_preset(preset, "UmazeGoal-M").collect.interactions == 30_000
+        assert load_preset(preset, "UmazeGoal-M").collect.sac_steps == 60_000
+        over = load_preset(preset, "UmazeGoal-M", collect={"interactions": 50_000})
+        assert over.collect.interactions == 50_000
+
+
+@pytest.mark.parametrize("preset", ["tiny", "quickstart", "paper"])
 @pytest.mark.parametrize("name", sorted(DISTRIBUTIONS))
 def test_every_preset_loads_and_round_trips(preset, name, tmp_path):
     cfg = load_preset(preset, name)

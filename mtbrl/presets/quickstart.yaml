@@ -69,3 +69,8 @@ defaults:
       batch_size: 128
       separate_critic_batches: true
       policy_target_rate: 0.1
+# Per distribution, only scale; the lengths above are capped at each distribution's own
+# (mtbrl.config.CAPPED: UmazeGoal-M keeps 30K transitions of its 60K SAC steps).
+distributions:
+  WalkerParam:
+    n_train_tasks: 10  # of its 30: the same ten-task stage 0-1 as the other distributions

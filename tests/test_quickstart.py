@@ -14,7 +14,8 @@ import yaml
 
 from mtbrl.config import load_preset
 from mtbrl.errors import ConfigError, TaskError
-from mtbrl.pipeline.quickstart import final_table, reference_returns, run_quickstart
+from mtbrl.pipeline.prior_mean import FILE as PRIOR_FILE, evaluate_last, read_prior_mean, trial_dir
+from mtbrl.pipeline.quickstart import PRIOR_ROW, final_table, reference_returns, run_quickstart
 from mtbrl.pipeline.tune_job import TRIAL_STARTS
 
 
@@ -37,6 +38,11 @@ def test_final_table_by_hand():
     assert table[3] == "| neither | 1 | -7.0 ± 0.0 | -8.0 | 1 |"
     assert table[4] == "| random policy | - | -60.0 | - | - |"
     assert table[5] == "| zero action | - | -41.0 | - | - |"
+    prior = pd.DataFrame({"seed": [0, 0, 1, 1], "return": [-30.0, -32.0, -50.0, -52.0],
+                          "first_episode_return": [-60.0] * 4})
+    with_prior = final_table(pd.DataFrame(rows), {"random policy": [-50.0]}, prior).splitlines()
+    assert with_prior[4] == f"| {PRIOR_ROW} | 2 | -41.0 ± 10.0 | -60.0 | - |"
+    assert with_prior[5] == "| random policy | - | -50.0 | - | - |"
 
 
 def test_reference_policies_are_seeded_and_per_task():
@@ -83,11 +89,26 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     for stage in ("[1/4] stages 0-1", "[2/4] stage 2: full, contextual_bcq, neither",
                   "[3/4] figures", "[4/4] test returns", "quickstart finished in"):
         assert stage in out
-    methods = [line.split("|")[1].strip() for line in table.splitlines()[2:]]
-    assert methods == ["full", "contextual_bcq", "neither", "random policy",
+    main, stages = table.split("\n\n")
+    methods = [line.split("|")[1].strip() for line in main.splitlines()[2:]]
+    assert methods == ["full", "contextual_bcq", "neither", PRIOR_ROW, "random policy",
                        "zero action (standing still)"]
+    assert [line.split("|")[1].strip() for line in stages.splitlines()[2:]] == [
+        "SAC data, first episode", "SAC data, final policy", "BCQ teachers, own task"]
     results = tiny_root / "results" / "qs_tiny"
     assert (results / "final_table.md").read_text() == table + "\n"
+    # z at the prior mean: the full trial's last policy on its last evaluation's tasks, protocol
+    # and seeds, so that evaluating it as it is gives back its own last evaluation's returns
+    prior = read_prior_mean(results)
+    full_id = prior["trial_id"].iloc[0]
+    assert len(prior) == 2 and set(prior["trial_id"]) == {full_id} and "full" in full_id
+    own = evaluate_last(trial_dir(tiny_root, "qs_tiny", full_id), prior_mean=False)
+    from mtbrl.analysis import load_results as _load
+
+    last = _load(results).query("trial_id == @full_id and task_index >= 0")
+    last = last[last["epoch"] == last["epoch"].max()].sort_values("task_index")
+    assert [e.reported_return for e in own] == pytest.approx(last["return"].tolist(), abs=1e-9)
+    prior_stamp = (results / PRIOR_FILE).stat().st_mtime_ns
     png = results / "figures" / "quickstart.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     from mtbrl.analysis import load_results
@@ -100,7 +121,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     # the figure's last points are the table's numbers, its reference lines the table's rows
     legend = json.loads((results / "figures" / "quickstart.legend.json").read_text())
     cells = {line.split("|")[1].strip(): line.split("|")[3].strip().split(" ")[0]
-             for line in table.splitlines()[2:]}
+             for line in main.splitlines()[2:]}
     for method in ("full", "contextual_bcq", "neither"):
         assert f"{legend['last'][f'HalfCheetahVel/{method}']:.1f}" == cells[method]
     refs = read_references(results)
@@ -117,6 +138,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     assert again == table
     assert {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")} == starts, \
         "the second run resumed: no trial started again"
+    assert (results / PRIOR_FILE).stat().st_mtime_ns == prior_stamp, "nor evaluated again"
 
 
 @pytest.mark.timeout(900)

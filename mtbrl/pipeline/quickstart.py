@@ -1,6 +1,7 @@
 """`mtbrl quickstart`: HalfCheetahVel (or `--distribution NAME`) end to end on one machine — collect, teachers, the full
 model and two comparisons (Contextual BCQ, `neither`), evaluation on the test tasks, Parquet
-results, the figures — with a line per stage and a final table. Rerunning it resumes."""
+results, the figures — with a line per stage and a final table: the methods, the full model with
+z at the prior mean, the reference policies, and what stages 0-1 reached. Rerunning it resumes."""
 
 from __future__ import annotations
 
@@ -11,16 +12,21 @@ import numpy as np
 
 from mtbrl.errors import ConfigError
 from mtbrl.fileio import write_atomic_text
+from mtbrl.pipeline.prior_mean import ensure_prior_mean
 from mtbrl.pipeline.references import POLICIES, ensure_references, reference_returns
 
-__all__ = ["distribution_sweep", "final_table", "reference_returns", "run_quickstart",
-           "table_references"]
+__all__ = ["PRIOR_ROW", "distribution_sweep", "final_table", "reference_returns", "run_quickstart",
+           "stages_table", "table_references"]
 
 
-def final_table(metrics, references: dict[str, list[float]]) -> str:
+PRIOR_ROW = "full, z at the prior mean"
+
+
+def final_table(metrics, references: dict[str, list[float]], prior=None) -> str:
     """Markdown: per method (in Table 10's order), the last evaluation's mean test return
-    (episodes 3-5) and episode 1; then one row per reference policy (name -> its return on each
-    test task)."""
+    (episodes 3-5) and episode 1; then the full model with z at the prior mean (`prior`: the
+    rows of pipeline/prior_mean.py, where given); then one row per reference policy (name -> its
+    return on each test task)."""
     rows = metrics[(metrics["kind"] == "stage2") & (metrics["task_index"] >= 0)]
     lines = ["| method | seeds | test return (episodes 3-5) | episode 1 | epochs |",
              "|---|---|---|---|---|"]
@@ -33,8 +39,26 @@ def final_table(metrics, references: dict[str, list[float]]) -> str:
         first = last["first_episode_return"].mean()
         lines.append(f"| {method} | {len(per_seed)} | {per_seed.mean():.1f} ± {per_seed.std(ddof=0):.1f} "
                      f"| {first:.1f} | {int(last['epoch'].max()) + 1} |")
+    if prior is not None and len(prior):
+        per_seed = prior.groupby("seed")["return"].mean()
+        lines.append(f"| {PRIOR_ROW} | {len(per_seed)} | {per_seed.mean():.1f} ± "
+                     f"{per_seed.std(ddof=0):.1f} | {prior['first_episode_return'].mean():.1f} | - |")
     for name, returns in references.items():
         lines.append(f"| {name} | - | {np.mean(returns):.1f} | - | - |")
+    return "\n".join(lines)
+
+
+def stages_table(stages) -> str:
+    """Markdown: what stages 0-1 reached on the training tasks, each a mean over the tasks: the
+    SAC data's first episode and its final policy, and the BCQ teachers on their own tasks."""
+    first = [s["episode_returns"][0] for s in stages.collect if s.get("episode_returns")]
+    final = [s["final_return"] for s in stages.collect if s.get("final_return") is not None]
+    teachers = [s["bcq_return"] for s in stages.teachers if s.get("bcq_return") is not None]
+    lines = ["| stages 0-1, training tasks | tasks | mean return |", "|---|---|---|"]
+    for name, values in (("SAC data, first episode", first), ("SAC data, final policy", final),
+                         ("BCQ teachers, own task", teachers)):
+        if values:
+            lines.append(f"| {name} | {len(values)} | {np.mean(values):.1f} |")
     return "\n".join(lines)
 
 
@@ -107,7 +131,8 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
         print(f"      {name}: {path}")
     print(f"[4/4] test returns on {cfg.distribution}'s test tasks", flush=True)
     metrics = load_results(out)
-    table = final_table(metrics, table_references(out, metrics))
+    prior = ensure_prior_mean(root, out, metrics)  # the full model's trials, z at the prior mean
+    table = final_table(metrics, table_references(out, metrics), prior) + "\n\n" + stages_table(stages)
     write_atomic_text(out / "final_table.md", table + "\n")
     print(table)
     print(f"quickstart finished in {(time.time() - start) / 60:.1f} min; results in {out}")

@@ -17,8 +17,8 @@ from typing import Any, Literal
 
 import yaml
 
-from mtbrl.configio import (_set_dotted, from_dict, read_yaml, stable_hash, to_dict,  # noqa: F401
-                            yaml_error)
+from mtbrl.configio import (LATER, _set_dotted, from_dict, key_dict, read_yaml,  # noqa: F401
+                            stable_hash, to_dict, yaml_error)
 from mtbrl.errors import ConfigError
 from mtbrl.methods import DISTILL_METHODS, METHODS  # noqa: F401  (re-exported)
 from mtbrl.ranges import (RANGES, Range, check_ranges, check_resources,  # noqa: F401
@@ -93,6 +93,9 @@ class BCQConfig:
     select_best_by_online_return: bool = False
     eval_every: int = 5_000
     eval_episodes: int = 1
+    # "bf16": the VAE (encoder and decoder; the target's n_candidates samples) under bf16 autocast,
+    # the critics and the perturbation network in fp32. Not the official code's (fp32 throughout).
+    vae_precision: Literal["fp32", "bf16"] = field(default="fp32", metadata=LATER)
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,8 @@ class ContextualBCQConfig:
     batch_size: int = 128  # transitions per task per step: the official in_mdp_batch_size
     vae_trains_encoder: bool = False  # Alg. 7 line 14: TD loss only; the code also let the VAE in
     standardise: bool = False  # as DistillConfig.standardise: s and the context standardised
+    # as BCQConfig.vae_precision, for this VAE
+    vae_precision: Literal["fp32", "bf16"] = field(default="fp32", metadata=LATER)
 
 
 @dataclass(frozen=True)
@@ -266,7 +271,7 @@ class ExperimentConfig:
 
     def section_hash(self, *sections: str) -> str:
         """A short content hash of the named sections (the artifact cache key material)."""
-        payload = {name: to_dict(getattr(self, name)) if is_dataclass(getattr(self, name))
+        payload = {name: key_dict(getattr(self, name)) if is_dataclass(getattr(self, name))
                    else getattr(self, name) for name in sections}
         return stable_hash(payload)
 

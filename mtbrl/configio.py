@@ -32,6 +32,21 @@ def to_dict(obj: Any) -> Any:
     return obj
 
 
+# A field's metadata marking a setting added after artifacts and trials were keyed: `key_dict`
+# leaves it out while it holds its default, so what was made before it still matches.
+LATER = {"later": True}
+
+
+def key_dict(obj: Any) -> Any:
+    """`to_dict` for cache keys and trial hashes: a LATER field at its default is left out."""
+    if is_dataclass(obj):
+        return {f.name: key_dict(getattr(obj, f.name)) for f in fields(obj)
+                if not (f.metadata.get("later") and getattr(obj, f.name) == f.default)}
+    if isinstance(obj, (tuple, list)):
+        return [key_dict(v) for v in obj]
+    return obj
+
+
 def from_dict(cls: type, data: Any, where: str, path: str = "") -> Any:
     """Build dataclass `cls` from a mapping, naming `where` and the dotted key on any mismatch."""
     if not isinstance(data, dict):

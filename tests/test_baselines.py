@@ -3,6 +3,8 @@ batch, save -> load is identical, and gradients reach exactly the networks they 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -232,3 +234,27 @@ def test_full_logs_the_acceptance_of_every_task():
     np.testing.assert_allclose(np.mean(got), metrics["accepted_frac"], rtol=1e-6)
     row, = epoch_rows({}, "stage2", {"epoch": 0}, metrics, None)
     np.testing.assert_allclose(row["accepted_frac_per_task"], got)
+
+
+def test_vae_precision_bf16_runs_the_vae_in_bf16_and_only_the_vae():
+    """`contextual_bcq.vae_precision: bf16` reaches Contextual BCQ's VAE: its outputs stay fp32 and
+    near the fp32 VAE's with the same weights, but are computed in bf16 (they differ); the critics
+    and the perturbation network are untouched; a VAE pickled before the option acts in fp32."""
+    import pickle
+
+    algo = contextual(vae_precision="bf16")
+    vae = algo.bcq.vae
+    assert vae.precision == "bf16" and contextual().bcq.vae.precision == "fp32"
+    cond, act = torch.randn(64, OBS + 3), torch.rand(64, ACT)  # cond = (s, z), z of 3 dimensions
+    nu = torch.randn(64, vae.latent_dim).clamp(-0.5, 0.5)
+    low = vae.decode(cond, nu)
+    full = copy.deepcopy(vae)
+    full.precision = "fp32"
+    high = full.decode(cond, nu)
+    assert low.dtype == torch.float32 and 0 < (low - high).abs().max() < 0.05
+    assert vae.loss(cond, act).dtype == torch.float32
+    algo.train_step()
+    assert all(p.dtype == torch.float32 for p in algo.model.parameters())
+    old = pickle.loads(pickle.dumps(full))
+    del old.__dict__["precision"]  # as unpickled from a file written before the option
+    assert torch.equal(old.decode(cond, nu), high)

@@ -88,3 +88,21 @@ def test_killed_teacher_resumes_from_its_checkpoint(tiny_data, tmp_path, tiny_cf
     for name in ("critic", "actor", "vae", "critic_target"):
         for key in a[name]:
             torch.testing.assert_close(a[name][key], b[name][key], rtol=0, atol=0)
+
+
+def test_a_setting_added_later_keeps_the_keys_of_what_was_made_before_it():
+    """The teachers' artifact keys and a run's config hash of the quickstart preset, as they were
+    before `vae_precision` existed (2026-12-18): a new setting at its default (configio.LATER)
+    leaves them where they were, so workspaces keep their teachers and trials; set, it moves them."""
+    from mtbrl.config import load_preset
+    from mtbrl.pipeline.teachers import component_keys
+
+    cfg = load_preset("quickstart", "HalfCheetahVel")
+    group = [("f" * 64, 0), ("e" * 64, 1)]
+    assert component_keys(cfg.teachers, "f" * 64, 0, "HalfCheetahVel", group) == {
+        "bcq": "9591983fdb781581", "reward_ensemble": "7a949c6806fd6b01"}
+    sections = ("distribution", "teachers", "contextual_bcq", "distill")
+    assert cfg.section_hash(*sections) == "327158cbd921e902"
+    bf16 = cfg.replace({"teachers.bcq.vae_precision": "bf16", "contextual_bcq.vae_precision": "bf16"})
+    assert component_keys(bf16.teachers, "f" * 64, 0, "HalfCheetahVel", group)["bcq"] != "9591983fdb781581"
+    assert bf16.section_hash(*sections) != "327158cbd921e902"

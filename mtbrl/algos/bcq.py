@@ -79,7 +79,7 @@ class BCQ:
         self.critic = EnsembleMLP(2 * members, cond_dim + act_dim, cfg.critic_hidden, 1, device=device)
         self.critic_target = copy.deepcopy(self.critic)
         self.vae = ConditionalVAE(cond_dim, act_dim, 2 * act_dim, cfg.vae_hidden, max_action,
-                                  members=members, device=device)
+                                  members=members, device=device, precision=cfg.vae_precision)
         self.actor_opt = adam(self.actor.parameters(), cfg.lr)
         self.critic_opt = adam(self.critic.parameters(), cfg.lr)
         self.vae_opt = adam(self.vae.parameters(), cfg.lr)

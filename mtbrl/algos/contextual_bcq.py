@@ -57,7 +57,8 @@ class ContextualBCQ(Stage2Base):
                  batches: MultiTaskBatch, seed: int, parallel: DataParallel | None = None,
                  device: torch.device | str = "cpu"):
         bcq_cfg = dataclasses.replace(bcq_cfg, actor_hidden=cfg.actor_hidden,
-                                      critic_hidden=cfg.critic_hidden, vae_hidden=cfg.vae_hidden)
+                                      critic_hidden=cfg.critic_hidden, vae_hidden=cfg.vae_hidden,
+                                      vae_precision=cfg.vae_precision)
         super().__init__(batches, parallel, seed, device)
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(2 * obs_dim + act_dim + 1, latent_dim, encoder_hidden,

@@ -24,7 +24,7 @@ import torch
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble
 from mtbrl.algos.online import rollout
-from mtbrl.config import EnvConfig, ExperimentConfig, TeachersConfig, to_dict
+from mtbrl.config import EnvConfig, ExperimentConfig, TeachersConfig, key_dict, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata
 from mtbrl.envs import get_distribution, make_env
 from mtbrl.pipeline.artifacts import ArtifactStore, artifact_key, load_torch, save_torch
@@ -91,11 +91,11 @@ def component_keys(cfg: TeachersConfig, fingerprint: str, seed: int, distributio
     `group`: (fingerprint, seed) of every task whose BCQ teacher is trained in one batched model
     with this one (itself included); a group of one leaves the key as a lone teacher's."""
     keys = {name: artifact_key(component=name, data=fingerprint, seed=seed,
-                               config=to_dict(getattr(cfg, name)))
+                               config=key_dict(getattr(cfg, name)))
             for name in COMPONENTS}
     if group is not None and len(group) > 1:
         keys["bcq"] = artifact_key(component="bcq", data=fingerprint, seed=seed,
-                                   config=to_dict(cfg.bcq), batched_with=[list(g) for g in group])
+                                   config=key_dict(cfg.bcq), batched_with=[list(g) for g in group])
     if get_distribution(distribution).differs_in != "dynamics":
         keys.pop("next_state_ensemble")
     return keys

@@ -1,0 +1,90 @@
+"""Contextual BCQ's training step at a preset's size: the VAE in fp32 against `vae_precision: bf16`
+(the VAE under bf16 autocast, critics and perturbation in fp32), side by side in one run
+(docs/benchmarks.md).
+
+Both variants start from the same weights and data (K = 10 tasks of random transitions of the
+distribution's shapes) and are timed in turns, `--rounds` rounds of `--steps` steps each, so
+that a neighbour's load falls on both; prints the median seconds per step of each and the ratio.
+Then the largest difference between the two VAEs' decoded actions for the same inputs (the
+weights of the fp32 run), the rounding bf16 adds to the candidates.
+
+    python bench/bench_cbcq.py                           # quickstart, HalfCheetahVel, 1 thread
+    python bench/bench_cbcq.py --distribution AntDir --threads 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from mtbrl.algos.contextual_bcq import ContextualBCQ  # noqa: E402
+from mtbrl.config import load_preset  # noqa: E402
+from mtbrl.data import MultiTaskBatch, TaskBatch  # noqa: E402
+from mtbrl.envs import get_distribution  # noqa: E402
+
+K, N = 10, 5_000
+
+
+def build(cfg, obs: int, act: int, seed: int = 0) -> ContextualBCQ:
+    rng = np.random.default_rng(seed)
+    batches = MultiTaskBatch([TaskBatch(rng.normal(size=(N, obs)), rng.uniform(-1, 1, (N, act)),
+                                        rng.normal(size=N), rng.normal(size=(N, obs)), np.zeros(N))
+                              for _ in range(K)], "cpu")
+    torch.manual_seed(seed)
+    return ContextualBCQ(obs, act, 1.0, cfg.teachers.bcq, cfg.contextual_bcq, cfg.distill.latent_dim,
+                         cfg.distill.encoder_hidden, batches, seed)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", default="quickstart")
+    parser.add_argument("--distribution", default="HalfCheetahVel")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=4)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    spec = get_distribution(args.distribution)
+    cfg = load_preset(args.preset, args.distribution)
+    variants = {p: build(cfg.replace({"contextual_bcq.vae_precision": p}), spec.obs_dim, spec.act_dim)
+                for p in ("fp32", "bf16")}
+    times: dict[str, list[float]] = {p: [] for p in variants}
+    for algo in variants.values():
+        algo.train_step()  # warm-up
+    for _ in range(args.rounds):
+        for p, algo in variants.items():
+            start = time.perf_counter()
+            for _ in range(args.steps):
+                algo.train_step()
+            times[p].append((time.perf_counter() - start) / args.steps)
+    med = {p: statistics.median(t) for p, t in times.items()}
+    c = cfg.contextual_bcq
+    print(f"Contextual BCQ step, {args.preset} preset on {args.distribution} (VAE {list(c.vae_hidden)}, "
+          f"critics {list(c.critic_hidden)}, {c.batch_size} x {K} transitions, "
+          f"{cfg.teachers.bcq.n_candidates} candidates), {args.threads} thread(s), "
+          f"median of {args.rounds} rounds of {args.steps} steps:")
+    for p, t in med.items():
+        print(f"  vae_precision {p}: {t * 1e3:.1f} ms/step")
+    print(f"  fp32 / bf16: {med['fp32'] / med['bf16']:.2f}x")
+    vae = variants["fp32"].bcq.vae
+    low = copy.deepcopy(vae)
+    low.precision = "bf16"
+    cond = torch.randn(4096, spec.obs_dim + cfg.distill.latent_dim)
+    nu = torch.randn(4096, vae.latent_dim).clamp(-0.5, 0.5)
+    with torch.no_grad():
+        diff = (vae.decode(cond, nu) - low.decode(cond, nu)).abs()
+    print(f"  decoded actions, bf16 against fp32 (same weights, 4,096 inputs): max |diff| "
+          f"{diff.max():.4f}, mean {diff.mean():.5f} (actions in [-1, 1])")
+
+
+if __name__ == "__main__":
+    main()

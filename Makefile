@@ -36,6 +36,7 @@ bench: install
 	$(BIN)/python bench/bench_teachers.py
 	$(BIN)/python bench/bench_distill.py
 	$(BIN)/python bench/bench_relabel.py
+	$(BIN)/python bench/bench_cbcq.py
 
 # A fresh venv with the newest versions pyproject.toml allows; its freeze becomes the lock
 # (torch without its local build tag, so the CPU and CUDA builds of one release both match).

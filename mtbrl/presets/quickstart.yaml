@@ -70,7 +70,15 @@ defaults:
       separate_critic_batches: true
       policy_target_rate: 0.1
 # Per distribution, only scale; the lengths above are capped at each distribution's own
-# (mtbrl.config.CAPPED: UmazeGoal-M keeps 30K transitions of its 60K SAC steps).
+# (mtbrl.config.CAPPED: UmazeGoal-M keeps 30K transitions of its 60K SAC steps), and a length set
+# here is below the distribution's own (tests/test_presets.py).
 distributions:
+  # 348-dimensional states: a 5-task SAC step costs 14 ms and a 5-teacher BCQ step 46 ms here
+  # (docs/benchmarks.md, "Stages 0-1 per distribution"), 2.3x and 4x HalfCheetahVel's: 40K SAC
+  # steps and 10K BCQ steps keep stages 0-1 near 18 minutes
+  HumanoidDir-M: &humanoid
+    collect: {interactions: 40000, sac_steps: 40000}
+    teachers: {bcq: {steps: 10000}}
+  HumanoidDir: *humanoid
   WalkerParam:
     n_train_tasks: 10  # of its 30: the same ten-task stage 0-1 as the other distributions

@@ -89,7 +89,8 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     for stage in ("[1/4] stages 0-1", "[2/4] stage 2: full, contextual_bcq, neither",
                   "[3/4] figures", "[4/4] test returns", "quickstart finished in"):
         assert stage in out
-    main, stages = table.split("\n\n")
+    main, stages, accepted = table.split("\n\n")
+    assert accepted.startswith("relabelling (full, epoch 2): ") and "at reward threshold" in accepted
     methods = [line.split("|")[1].strip() for line in main.splitlines()[2:]]
     assert methods == ["full", "contextual_bcq", "neither", PRIOR_ROW, "random policy",
                        "zero action (standing still)"]

@@ -15,7 +15,7 @@ from mtbrl.fileio import write_atomic_text
 from mtbrl.pipeline.prior_mean import ensure_prior_mean
 from mtbrl.pipeline.references import POLICIES, ensure_references, reference_returns
 
-__all__ = ["PRIOR_ROW", "distribution_sweep", "final_table", "reference_returns", "run_quickstart",
+__all__ = ["PRIOR_ROW", "acceptance_line", "distribution_sweep", "final_table", "reference_returns", "run_quickstart",
            "stages_table", "table_references"]
 
 
@@ -60,6 +60,22 @@ def stages_table(stages) -> str:
         if values:
             lines.append(f"| {name} | {len(values)} | {np.mean(values):.1f} |")
     return "\n".join(lines)
+
+
+def acceptance_line(metrics) -> str | None:
+    """One line: the share of the other tasks' transitions the full model's relabelling accepted
+    in its last logged epoch (the official num_selected_trans_other_tasks, as a fraction), mean
+    and range over the tasks, with the reward threshold; None without such rows."""
+    rows = metrics[(metrics["kind"] == "stage2")
+                   & (metrics["method"] == "full")].dropna(subset=["accepted_frac"])
+    if rows.empty:
+        return None
+    last = rows[rows["epoch"] == rows["epoch"].max()].iloc[-1]
+    per_task = list(last["accepted_frac_per_task"]) if last["accepted_frac_per_task"] is not None else []
+    spread = f" (tasks {min(per_task):.0%}-{max(per_task):.0%})" if len(per_task) else ""
+    return (f"relabelling (full, epoch {int(last['epoch']) + 1}): {last['accepted_frac']:.1%} of the "
+            f"other tasks' transitions accepted{spread} at reward threshold "
+            f"{last['distill.reward_threshold']:g}")
 
 
 def table_references(folder: str | Path, metrics) -> dict[str, list[float]]:
@@ -133,6 +149,9 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     metrics = load_results(out)
     prior = ensure_prior_mean(root, out, metrics)  # the full model's trials, z at the prior mean
     table = final_table(metrics, table_references(out, metrics), prior) + "\n\n" + stages_table(stages)
+    accepted = acceptance_line(metrics)
+    if accepted:
+        table += "\n\n" + accepted
     write_atomic_text(out / "final_table.md", table + "\n")
     print(table)
     print(f"quickstart finished in {(time.time() - start) / 60:.1f} min; results in {out}")

@@ -95,6 +95,7 @@ class BCQConfig:
     eval_episodes: int = 1
     # "bf16": the VAE (encoder and decoder; the target's n_candidates samples) under bf16 autocast,
     # the critics and the perturbation network in fp32. Not the official code's (fp32 throughout).
+    # A teacher's decoder is read by stage 2 (algos/distill.py) as its network, in fp32.
     vae_precision: Literal["fp32", "bf16"] = field(default="fp32", metadata=LATER)
 
 

@@ -90,7 +90,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
                   "[3/4] figures", "[4/4] test returns", "quickstart finished in"):
         assert stage in out
     main, stages, accepted = table.split("\n\n")
-    assert accepted.startswith("relabelling (full, epoch 2): ") and "at reward threshold" in accepted
+    assert accepted.startswith("relabelling (full, 1 trial, epoch 2): ") and "at reward threshold" in accepted
     methods = [line.split("|")[1].strip() for line in main.splitlines()[2:]]
     assert methods == ["full", "contextual_bcq", "neither", PRIOR_ROW, "random policy",
                        "zero action (standing still)"]
@@ -103,7 +103,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     prior = read_prior_mean(results)
     full_id = prior["trial_id"].iloc[0]
     assert len(prior) == 2 and set(prior["trial_id"]) == {full_id} and "full" in full_id
-    own = evaluate_last(trial_dir(tiny_root, "qs_tiny", full_id), prior_mean=False)
+    own = evaluate_last(trial_dir(tiny_root, "qs_tiny", full_id), 1, prior_mean=False)
     from mtbrl.analysis import load_results as _load
 
     last = _load(results).query("trial_id == @full_id and task_index >= 0")
@@ -140,6 +140,17 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     assert {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")} == starts, \
         "the second run resumed: no trial started again"
     assert (results / PRIOR_FILE).stat().st_mtime_ns == prior_stamp, "nor evaluated again"
+    # returns stored for another config of the trial are not reused: evaluated again, the same
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from mtbrl.pipeline.prior_mean import SCHEMA, ensure_prior_mean
+
+    stale = prior.assign(config_hash="another config").assign(**{"return": 0.0})
+    pq.write_table(pa.Table.from_pandas(stale, schema=SCHEMA, preserve_index=False), results / PRIOR_FILE)
+    redone = ensure_prior_mean(tiny_root, results, load_results(results))
+    assert redone["config_hash"].tolist() == prior["config_hash"].tolist()
+    assert redone["return"].tolist() == pytest.approx(prior["return"].tolist(), abs=1e-9)
 
 
 @pytest.mark.timeout(900)

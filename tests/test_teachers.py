@@ -97,7 +97,9 @@ def test_a_setting_added_later_keeps_the_keys_of_what_was_made_before_it():
     from mtbrl.config import load_preset
     from mtbrl.pipeline.teachers import component_keys
 
-    cfg = load_preset("quickstart", "HalfCheetahVel")
+    # the option at its default everywhere (the quickstart preset itself now sets it for
+    # Contextual BCQ, which moves its stage-2 keys once, as any preset change does)
+    cfg = load_preset("quickstart", "HalfCheetahVel").replace({"contextual_bcq.vae_precision": "fp32"})
     group = [("f" * 64, 0), ("e" * 64, 1)]
     assert component_keys(cfg.teachers, "f" * 64, 0, "HalfCheetahVel", group) == {
         "bcq": "9591983fdb781581", "reward_ensemble": "7a949c6806fd6b01"}

@@ -5,7 +5,8 @@ protocol and episode seeds as its own last evaluation, so the two differ only in
 It is the reference that says whether the students use what the encoder infers (a full model no
 better than its z-at-prior self learnt one policy for all tasks). A results folder keeps the
 returns in `prior_mean.parquet` (one row per trial and task; written atomically, merged with what
-is there): a rerun of the quickstart evaluates only the trials that are not in it yet."""
+is there, keyed by trial and config): a rerun of the quickstart evaluates only the trials that
+are not in it yet, and a trial retrained under another config again."""
 
 from __future__ import annotations
 
@@ -15,11 +16,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from mtbrl.errors import DataError
 from mtbrl.fileio import atomic_path, read_parquet
 
 FILE = "prior_mean.parquet"
-SCHEMA = pa.schema([("trial_id", pa.string()), ("method", pa.string()), ("seed", pa.int64()),
-                    ("data_seed", pa.int64()), ("task_index", pa.int64()),
+SCHEMA = pa.schema([("trial_id", pa.string()), ("config_hash", pa.string()), ("method", pa.string()),
+                    ("seed", pa.int64()), ("data_seed", pa.int64()), ("task_index", pa.int64()),
                     ("return", pa.float64()), ("first_episode_return", pa.float64())])
 
 
@@ -27,7 +29,12 @@ def read_prior_mean(folder: str | Path) -> pd.DataFrame:
     path = Path(folder) / FILE
     if not path.exists():
         return SCHEMA.empty_table().to_pandas()
-    return read_parquet(path, "prior-mean returns").select(SCHEMA.names).cast(SCHEMA).to_pandas()
+    table = read_parquet(path, "prior-mean returns")
+    missing = [c for c in SCHEMA.names if c not in table.column_names]
+    if missing:
+        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl prior-mean table "
+                        "(delete it and rerun: it is recomputed)")
+    return table.select(SCHEMA.names).cast(SCHEMA).to_pandas()
 
 
 def trial_dir(root: str | Path, experiment: str, trial_id: str) -> Path:
@@ -35,10 +42,22 @@ def trial_dir(root: str | Path, experiment: str, trial_id: str) -> Path:
     return Path(root) / "runs" / "sweeps" / experiment / trial_id
 
 
-def evaluate_last(run_dir: str | Path, prior_mean: bool = True) -> list:
-    """The run's final policy (with z at the prior mean, or as it is) under its last
-    evaluation's protocol and seed: one `TaskEvaluation` per evaluation task. As it is, the
-    returns are the run's own last evaluation's."""
+def finished_run(run_dir: Path):
+    """The config of the run in `run_dir` if its policy file is there and newer than its config
+    (a run restarted under another config has not exported its policy yet), else None."""
+    from mtbrl.config import load_yaml
+    from mtbrl.pipeline.train_job import POLICY_FILE
+
+    policy, config = run_dir / POLICY_FILE, run_dir / "config.yaml"
+    if not (policy.is_file() and config.is_file()) or policy.stat().st_mtime < config.stat().st_mtime:
+        return None
+    return load_yaml(config)
+
+
+def evaluate_last(run_dir: str | Path, last_epoch: int, prior_mean: bool = True) -> list:
+    """The run's final policy (with z at the prior mean, or as it is) under the protocol and
+    seed of its evaluation after epoch `last_epoch` (its last): one `TaskEvaluation` per
+    evaluation task. As it is, the returns are the run's own last evaluation's."""
     from mtbrl.algos.evaluate import PriorMeanPolicy
     from mtbrl.config import load_yaml
     from mtbrl.pipeline.eval_queue import evaluation_seed
@@ -46,36 +65,44 @@ def evaluate_last(run_dir: str | Path, prior_mean: bool = True) -> list:
     from mtbrl.pipeline.train_job import load_policy
 
     cfg = load_yaml(Path(run_dir) / "config.yaml")
-    last = cfg.stage2.epochs - 1
     policy = load_policy(run_dir)
     return evaluate_policy(PriorMeanPolicy(policy) if prior_mean else policy, cfg,
-                           seed=evaluation_seed(cfg, last))
+                           seed=evaluation_seed(cfg, last_epoch))
 
 
 def ensure_prior_mean(root: str | Path, folder: str | Path, metrics: pd.DataFrame,
                       method: str = "full") -> pd.DataFrame:
-    """The folder's prior-mean returns, first evaluating every finished `method` trial of its
-    stage-2 results that has none yet (finished: its last epoch is the run's last, and its
-    policy file is there)."""
-    from mtbrl.pipeline.train_job import POLICY_FILE
+    """The prior-mean returns of the `method` trials of `metrics` (a results folder's stage-2
+    rows), first evaluating each finished one (`finished_run`) whose returns the folder does not
+    hold for its present config."""
+    from mtbrl.pipeline.results import STAGE2_SECTIONS
 
     have = read_prior_mean(folder)
     rows = metrics[(metrics["kind"] == "stage2") & (metrics["method"] == method)
                    & (metrics["task_index"] >= 0)]
-    new = []
+    kept, new = [], []
     for trial_id, group in rows.groupby("trial_id"):
         run_dir = trial_dir(root, group["experiment"].iloc[0], trial_id)
-        if trial_id in set(have["trial_id"]) or not (run_dir / POLICY_FILE).is_file():
+        cfg = finished_run(run_dir)
+        if cfg is None:
             continue
-        evals = evaluate_last(run_dir)
+        key = cfg.section_hash(*STAGE2_SECTIONS)
+        known = have[(have["trial_id"] == trial_id) & (have["config_hash"] == key)]
+        if len(known):
+            kept.append(known)
+            continue
+        evals = evaluate_last(run_dir, int(group["epoch"].max()))
         seed, data_seed = int(group["seed"].iloc[0]), int(group["data_seed"].iloc[0])
-        new += [{"trial_id": trial_id, "method": method, "seed": seed, "data_seed": data_seed,
-                 "task_index": i, "return": e.reported_return,
+        new += [{"trial_id": trial_id, "config_hash": key, "method": method, "seed": seed,
+                 "data_seed": data_seed, "task_index": i, "return": e.reported_return,
                  "first_episode_return": e.episode_returns[0]} for i, e in enumerate(evals)]
+    current = pd.concat(kept, ignore_index=True) if kept else have.iloc[:0]
     if not new:
-        return have
-    table = pd.concat([have, pd.DataFrame(new)], ignore_index=True)
+        return current
+    current = pd.concat([current, pd.DataFrame(new)], ignore_index=True)
+    others = have[~have["trial_id"].isin(set(rows["trial_id"]))]  # other methods' or runs' trials
     path = Path(folder) / FILE
     with atomic_path(path) as tmp:
-        pq.write_table(pa.Table.from_pandas(table, schema=SCHEMA, preserve_index=False), tmp)
-    return read_prior_mean(folder)
+        pq.write_table(pa.Table.from_pandas(pd.concat([others, current], ignore_index=True),
+                                            schema=SCHEMA, preserve_index=False), tmp)
+    return current

@@ -64,18 +64,22 @@ def stages_table(stages) -> str:
 
 def acceptance_line(metrics) -> str | None:
     """One line: the share of the other tasks' transitions the full model's relabelling accepted
-    in its last logged epoch (the official num_selected_trans_other_tasks, as a fraction), mean
-    and range over the tasks, with the reward threshold; None without such rows."""
+    in each full trial's last logged epoch (the official num_selected_trans_other_tasks, as a
+    fraction), mean over trials and range over their tasks, with the reward threshold; None
+    without such rows."""
     rows = metrics[(metrics["kind"] == "stage2")
                    & (metrics["method"] == "full")].dropna(subset=["accepted_frac"])
     if rows.empty:
         return None
-    last = rows[rows["epoch"] == rows["epoch"].max()].iloc[-1]
-    per_task = list(last["accepted_frac_per_task"]) if last["accepted_frac_per_task"] is not None else []
-    spread = f" (tasks {min(per_task):.0%}-{max(per_task):.0%})" if len(per_task) else ""
-    return (f"relabelling (full, epoch {int(last['epoch']) + 1}): {last['accepted_frac']:.1%} of the "
-            f"other tasks' transitions accepted{spread} at reward threshold "
-            f"{last['distill.reward_threshold']:g}")
+    last = rows[rows["epoch"] == rows.groupby("trial_id")["epoch"].transform("max")]
+    last = last.drop_duplicates("trial_id")
+    per_task = [f for t in last["accepted_frac_per_task"] if t is not None for f in t]
+    spread = f" (tasks {min(per_task):.0%}-{max(per_task):.0%})" if per_task else ""
+    epochs = sorted({int(e) + 1 for e in last["epoch"]})
+    return (f"relabelling (full, {len(last)} trial{'s' if len(last) > 1 else ''}, epoch "
+            f"{'/'.join(map(str, epochs))}): {last['accepted_frac'].mean():.1%} of the other tasks' "
+            f"transitions accepted{spread} at reward threshold "
+            f"{last['distill.reward_threshold'].iloc[0]:g}")
 
 
 def table_references(folder: str | Path, metrics) -> dict[str, list[float]]:

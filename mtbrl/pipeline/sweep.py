@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from mtbrl.config import PRESETS, ExperimentConfig, load_preset, read_yaml, stable_hash, to_dict
+from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, read_yaml, stable_hash
 from mtbrl.fileio import exclusive_lock, write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.trials import Plan, Trial, trial_name
@@ -231,7 +231,7 @@ def _int_list(raw: dict, key: str, default: list[int], where: str) -> list[int]:
 def stage01_key(cfg: ExperimentConfig) -> str:
     """What stages 0-1 read: distribution, data seed, training tasks, env, collection, teachers."""
     return stable_hash({"d": cfg.distribution, "s": cfg.data_seed, "n": cfg.n_train_tasks,
-                        "e": to_dict(cfg.env), "c": to_dict(cfg.collect), "t": to_dict(cfg.teachers)})
+                        "e": key_dict(cfg.env), "c": key_dict(cfg.collect), "t": key_dict(cfg.teachers)})
 
 
 def stage01_configs(trials: list[Trial]) -> dict[str, ExperimentConfig]:

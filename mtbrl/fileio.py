@@ -112,6 +112,19 @@ def read_parquet(path: str | Path, what: str, schema_only: bool = False):
         raise DataError(f"{path}: not a readable Parquet file (truncated or corrupt: {exc})") from None
 
 
+def read_folder_table(path: str | Path, schema, what: str):
+    """A results folder's table of `schema` as a DataFrame: no rows when the file is not there
+    yet, and a DataError naming the first missing column when it is not such a table."""
+    path = Path(path)
+    if not path.exists():
+        return schema.empty_table().to_pandas()
+    table = read_parquet(path, what)
+    missing = [c for c in schema.names if c not in table.column_names]
+    if missing:
+        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl {what} table")
+    return table.select(schema.names).cast(schema).to_pandas()
+
+
 @contextmanager
 def exclusive_lock(path: str | Path, what: str) -> Iterator[None]:
     """Hold an exclusive advisory lock (flock) on `path` for the block, with this process's id

@@ -16,8 +16,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from mtbrl.errors import DataError
-from mtbrl.fileio import atomic_path, read_parquet
+from mtbrl.fileio import atomic_path, read_folder_table
 
 FILE = "prior_mean.parquet"
 SCHEMA = pa.schema([("trial_id", pa.string()), ("config_hash", pa.string()), ("method", pa.string()),
@@ -26,15 +25,7 @@ SCHEMA = pa.schema([("trial_id", pa.string()), ("config_hash", pa.string()), ("m
 
 
 def read_prior_mean(folder: str | Path) -> pd.DataFrame:
-    path = Path(folder) / FILE
-    if not path.exists():
-        return SCHEMA.empty_table().to_pandas()
-    table = read_parquet(path, "prior-mean returns")
-    missing = [c for c in SCHEMA.names if c not in table.column_names]
-    if missing:
-        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl prior-mean table "
-                        "(delete it and rerun: it is recomputed)")
-    return table.select(SCHEMA.names).cast(SCHEMA).to_pandas()
+    return read_folder_table(Path(folder) / FILE, SCHEMA, "prior-mean returns")
 
 
 def trial_dir(root: str | Path, experiment: str, trial_id: str) -> Path:

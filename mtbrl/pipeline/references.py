@@ -17,8 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from mtbrl.errors import DataError
-from mtbrl.fileio import atomic_path, read_parquet
+from mtbrl.fileio import atomic_path, read_folder_table
 
 FILE = "references.parquet"
 POLICIES = {"random": "random policy", "zero": "zero action (standing still)"}
@@ -50,14 +49,7 @@ def reference_returns(distribution: str, tasks: list, policy: str = "random", ep
 
 def read_references(folder: str | Path) -> pd.DataFrame:
     """The folder's reference returns (no rows when it has none yet)."""
-    path = Path(folder) / FILE
-    if not path.exists():
-        return SCHEMA.empty_table().to_pandas()
-    table = read_parquet(path, "references")
-    missing = [c for c in SCHEMA.names if c not in table.column_names]
-    if missing:
-        raise DataError(f"{path}: missing column '{missing[0]}'; not an mtbrl references table")
-    return table.select(SCHEMA.names).cast(SCHEMA).to_pandas()
+    return read_folder_table(Path(folder) / FILE, SCHEMA, "references")
 
 
 def write_references(folder: str | Path, rows: pd.DataFrame) -> pd.DataFrame:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from mtbrl.config import load_preset, load_yaml, dump_yaml, preset_path
+from mtbrl.config import CAPPED, distribution_constants, dump_yaml, load_preset, load_yaml, preset_path
 from mtbrl.envs import DISTRIBUTIONS
 from mtbrl.errors import ConfigError
 
@@ -96,18 +96,19 @@ def test_presets_change_only_scale(preset):
                 yield from keys(value, f"{path}{key}.")
 
     per_distribution = list(keys(raw.get("distributions")))
-    lengths = [".collect.interactions", ".collect.sac_steps", ".teachers.bcq.steps"]
+    lengths = ["." + ".".join(path) for path in CAPPED]  # the lengths a preset may scale
     assert not [k for k in per_distribution if (k.split(".")[-1] in CONSTANT_KEYS or k.endswith("bcq.steps")
                 or k.endswith("pearl.context_size") or k.endswith("transfer.env_steps"))
                 and not any(k.endswith(tail) for tail in lengths)]
     # a length a distribution's section sets is a scale: below the distribution's own, not a copy
     for name, section in (raw.get("distributions") or {}).items():
-        spec = DISTRIBUTIONS[name]
-        for key, own in (("collect.interactions", spec.interactions),
-                         ("collect.sac_steps", spec.sac_steps), ("teachers.bcq.steps", spec.bcq_steps)):
-            node = section
-            for part in key.split("."):
-                node = (node or {}).get(part) if isinstance(node, dict) else None
+        constants = distribution_constants(name)
+        for path in CAPPED:
+            node, own = section, constants
+            for part in path:
+                node = node.get(part) if isinstance(node, dict) else None
+                own = own[part]
+            key = ".".join(path)
             assert node is None or node < own, f"{preset}: {name}.{key} = {node} copies or exceeds {own}"
     assert not [k for k in keys(raw["defaults"]) if k.endswith("_threshold")]
     for name in DISTRIBUTIONS:

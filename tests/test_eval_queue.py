@@ -71,6 +71,9 @@ def test_overlapped_evaluations_write_the_rows_of_waited_ones_and_resume(
     overlapped = rows_of(run(cfg, tiny_root, stages, tmp_path / "overlapped"))
     assert sorted({r["epoch"] for r in waited if r["task_index"] >= 0}) == [1, 3, 4]
     assert_same_rows(overlapped, waited, "overlapped")
+    # no CPUs reserved for child tasks (a sweep's children_per_trial: 0): evaluated in-process
+    inline = rows_of(run(cfg, tiny_root, stages, tmp_path / "inline", cpus=None))
+    assert_same_rows(inline, waited, "in-process")
 
     # stopped right after epoch 1's checkpoint: its evaluation had only started
     stopped = tmp_path / "stopped"

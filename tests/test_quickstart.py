@@ -82,6 +82,7 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     sweep = tmp_path / "qs.yaml"
     sweep.write_text(yaml.safe_dump({
         "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
+        "children_per_trial": 0,  # as tune_configs/quickstart.yaml: trials evaluate in-process
         "set": {"stage2.epochs": 2, "evaluation.intermediate_episodes": 2},
         "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
     table = run_quickstart(tiny_root, sweep)
@@ -160,6 +161,7 @@ def test_quickstart_on_another_distribution(ray_session, tmp_path, capsys):
     sweep = tmp_path / "qs.yaml"
     sweep.write_text(yaml.safe_dump({
         "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
+        "children_per_trial": 0,  # as tune_configs/quickstart.yaml: trials evaluate in-process
         "set": {"stage2.epochs": 1},
         "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
     root = tmp_path / "workspace"

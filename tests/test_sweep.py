@@ -327,8 +327,18 @@ def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_
     assert train.head_bundle_is_empty and train.bundles == [{"CPU": 1.0}] * 2
     assert _evaluate_remote._default_options["num_cpus"] == 1
     assert _transfer_remote._default_options["num_cpus"] == 1
-    with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial' must be at least 1"):
-        load_sweep(write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": 0}))
+    with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial' must be at least 0"):
+        load_sweep(write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": -1}))
+    # none: an in-process trial holds its own CPU only and evaluates in its own process
+    alone = load_sweep(write_yaml(tmp_path / "kids.yaml", {**TINY, "children_per_trial": 0}))
+    pgf = reservation(Plan("kids", str(tmp_path), str(tmp_path / "m"), {},
+                           children=alone.children_per_trial))
+    assert pgf.bundles == [{"CPU": 1.0}] and pgf.required_resources == {"CPU": 1.0}
+    for other in ({"workers_per_trial": 2}, {"in_process": False}, {"kind": "transfer"}):
+        with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial: 0' .* "
+                                              r"needs in-process stage-2 trials"):
+            load_sweep(write_yaml(tmp_path / "kids.yaml",
+                                  {**TINY, "children_per_trial": 0, **other}))
 
 
 @pytest.mark.timeout(2400)

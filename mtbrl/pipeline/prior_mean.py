@@ -45,17 +45,20 @@ def finished_run(run_dir: Path):
     return load_yaml(config)
 
 
-def evaluate_last(run_dir: str | Path, last_epoch: int, prior_mean: bool = True) -> list:
+def evaluate_last(run_dir: str | Path, last_epoch: int, prior_mean: bool = True,
+                  cfg=None) -> list:
     """The run's final policy (with z at the prior mean, or as it is) under the protocol and
     seed of its evaluation after epoch `last_epoch` (its last): one `TaskEvaluation` per
-    evaluation task. As it is, the returns are the run's own last evaluation's."""
+    evaluation task. As it is, the returns are the run's own last evaluation's. `cfg`: the
+    run's config when the caller has read it already (`finished_run`)."""
     from mtbrl.algos.evaluate import PriorMeanPolicy
     from mtbrl.config import load_yaml
     from mtbrl.pipeline.eval_queue import evaluation_seed
     from mtbrl.pipeline.stage2 import evaluate_policy
     from mtbrl.pipeline.train_job import load_policy
 
-    cfg = load_yaml(Path(run_dir) / "config.yaml")
+    if cfg is None:
+        cfg = load_yaml(Path(run_dir) / "config.yaml")
     policy = load_policy(run_dir)
     return evaluate_policy(PriorMeanPolicy(policy) if prior_mean else policy, cfg,
                            seed=evaluation_seed(cfg, last_epoch))
@@ -82,7 +85,7 @@ def ensure_prior_mean(root: str | Path, folder: str | Path, metrics: pd.DataFram
         if len(known):
             kept.append(known)
             continue
-        evals = evaluate_last(run_dir, int(group["epoch"].max()))
+        evals = evaluate_last(run_dir, int(group["epoch"].max()), cfg=cfg)
         seed, data_seed = int(group["seed"].iloc[0]), int(group["data_seed"].iloc[0])
         new += [{"trial_id": trial_id, "config_hash": key, "method": method, "seed": seed,
                  "data_seed": data_seed, "task_index": i, "return": e.reported_return,

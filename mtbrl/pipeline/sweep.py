@@ -40,6 +40,8 @@ class SweepSpec:
     num_samples: int = 1
     max_concurrent_trials: int | None = None
     workers_per_trial: int = 1
+    # 1-CPU bundles per trial for its evaluation (and transfer) tasks, which then overlap with
+    # training; 0: an in-process trial evaluates in its own process and holds 1 CPU in all
     children_per_trial: int = 1
     in_process: bool | None = None
     description: str = ""
@@ -164,9 +166,17 @@ def load_sweep(path: str | Path) -> SweepSpec:
         raise ConfigError(f"{where}: preset must be one of {list(PRESETS)}, got '{spec.preset}'")
     if spec.kind not in KINDS:
         raise ConfigError(f"{where}: kind must be one of {list(KINDS)}, got '{spec.kind}'")
-    for key in ("num_samples", "workers_per_trial", "children_per_trial"):
+    for key in ("num_samples", "workers_per_trial"):
         if getattr(spec, key) < 1:
             raise ConfigError(f"{where}: '{key}' must be at least 1, got {getattr(spec, key)}")
+    if spec.children_per_trial < 0:
+        raise ConfigError(f"{where}: 'children_per_trial' must be at least 0, "
+                          f"got {spec.children_per_trial}")
+    if spec.children_per_trial == 0 and (not spec.runs_in_process or "transfer" in
+                                         {g.get("kind", spec.kind) for g in spec.grids}):
+        raise ConfigError(f"{where}: 'children_per_trial: 0' (evaluations in the trial's own "
+                          "process) needs in-process stage-2 trials: no 'workers_per_trial' "
+                          "above 1, no 'in_process: false', no transfer trials")
     for i, grid in enumerate(spec.grids):
         name = "grid" if "grid" in raw else f"grids[{i}]"
         kind = grid.get("kind", spec.kind)

@@ -78,7 +78,8 @@ def param_space(plan: Plan, sampled: dict) -> dict:
 def reservation(plan: Plan) -> tune.PlacementGroupFactory:
     """The trial's bundle (1 CPU and `plan.gpus` GPUs in-process; none when it only drives a
     TorchTrainer, whose workers Train reserves) and `plan.children` 1-CPU bundles for its child
-    tasks (evaluation, transfer runs): Tune places every child task of the trial in them."""
+    tasks (evaluation, transfer runs): Tune places every child task of the trial in them. With
+    none (an in-process trial that evaluates itself) the trial holds its own bundle only."""
     head = {"CPU": 1.0, **({"GPU": plan.gpus} if plan.gpus else {})} if plan.in_process else {}
     return tune.PlacementGroupFactory([head] + [{"CPU": 1.0}] * plan.children)
 
@@ -99,9 +100,10 @@ def trial_fn(config: dict, plan: Plan) -> None:
         _transfer_trial(trial, plan, stages)
         return
     common = dict(table=plan.table, settings=plan.settings)
-    if plan.in_process:
+    if plan.in_process:  # without child bundles (children_per_trial 0) it evaluates itself
+        children = None if plan.children else {"cpus": None}
         stage2_loop(stage2_config(trial.cfg, root, run_dir, stages, plan.experiment, trial.name,
-                                  trial.params, **common), TuneSession())
+                                  trial.params, children=children, **common), TuneSession())
         return
     import ray
     from ray.tune.integration.ray_train import TuneReportCallback

@@ -343,8 +343,9 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                                       verbose=0))
     if show:
+        held = f"{per_trial:g} CPU" + ("" if per_trial == 1 else "s")
         print(f"sweep {plan.experiment}: {len(plan.trials)} trials, at most {limit} at a time, "
-              f"each holding {per_trial:g} CPUs" + (" (resumed)" if restoring else ""), flush=True)
+              f"each holding {held}" + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
     outcome = [(plan.name(r.config)[1], None if r.error is None else error_line(r.error))
                for r in grid]

@@ -2,11 +2,14 @@
 # stage 1 rerun with each seed: its own SAC data, its own teachers). Data seed 0's trials are the
 # quickstart's own (tune_configs/quickstart.yaml, the same configuration and seed): together the
 # two sweeps give docs/benchmarks.md's 3-data-seed table.
+# `mtbrl quickstart --sweep tune_configs/quickstart_data_seeds.yaml -d NAME` runs it on another
+# distribution, with the final table (mean ± std over the two data seeds) and z at the prior mean.
 experiment: quickstart_data_seeds
 description: full, Contextual BCQ and neither on HalfCheetahVel at the quickstart preset, data seeds 1-2
 distributions: [HalfCheetahVel]
 preset: quickstart
 seeds: [0]
 data_seeds: [1, 2]
+children_per_trial: 0  # as tune_configs/quickstart.yaml: two trials side by side on 2 cores
 grid:
-  method: {grid_search: [full, neither, contextual_bcq]}  # one at a time on 2 cores: the long one last
+  method: {grid_search: [full, neither, contextual_bcq]}

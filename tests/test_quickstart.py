@@ -43,6 +43,15 @@ def test_final_table_by_hand():
     with_prior = final_table(pd.DataFrame(rows), {"random policy": [-50.0]}, prior).splitlines()
     assert with_prior[4] == f"| {PRIOR_ROW} | 2 | -41.0 ± 10.0 | -60.0 | - |"
     assert with_prior[5] == "| random policy | - | -50.0 | - | - |"
+    # a sweep over data seeds runs one stage-2 seed on each: every (seed, data seed) is a run
+    runs = pd.DataFrame([{"kind": "stage2", "method": "full", "trial_id": f"d{d}", "seed": 0,
+                          "data_seed": d, "epoch": 0, "task_index": 0, "return": -10.0 * d,
+                          "first_episode_return": -5.0} for d in (1, 3)])
+    prior = pd.DataFrame({"seed": [0, 0], "data_seed": [1, 3], "return": [-40.0, -60.0],
+                          "first_episode_return": [-1.0, -1.0]})
+    by_data_seed = final_table(runs, {}, prior).splitlines()
+    assert by_data_seed[2] == "| full | 2 | -20.0 ± 10.0 | -5.0 | 1 |"
+    assert by_data_seed[3] == f"| {PRIOR_ROW} | 2 | -50.0 ± 10.0 | -1.0 | - |"
 
 
 def test_reference_policies_are_seeded_and_per_task():

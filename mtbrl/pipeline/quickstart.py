@@ -35,12 +35,12 @@ def final_table(metrics, references: dict[str, list[float]], prior=None) -> str:
     groups = sorted(rows.groupby("method"), key=lambda item: (method_order(item[0]), item[0]))
     for method, group in groups:  # a fixed order, not the order in which trials reported
         last = group[group["epoch"] == group.groupby("trial_id")["epoch"].transform("max")]
-        per_seed = last.groupby("seed")["return"].mean()
+        per_seed = last.groupby(_seed_keys(last))["return"].mean()
         first = last["first_episode_return"].mean()
         lines.append(f"| {method} | {len(per_seed)} | {per_seed.mean():.1f} ± {per_seed.std(ddof=0):.1f} "
                      f"| {first:.1f} | {int(last['epoch'].max()) + 1} |")
     if prior is not None and len(prior):
-        per_seed = prior.groupby("seed")["return"].mean()
+        per_seed = prior.groupby(_seed_keys(prior))["return"].mean()
         lines.append(f"| {PRIOR_ROW} | {len(per_seed)} | {per_seed.mean():.1f} ± "
                      f"{per_seed.std(ddof=0):.1f} | {prior['first_episode_return'].mean():.1f} | - |")
     for name, returns in references.items():
@@ -48,12 +48,22 @@ def final_table(metrics, references: dict[str, list[float]], prior=None) -> str:
     return "\n".join(lines)
 
 
+def _seed_keys(rows) -> list[str]:
+    """What tells one run from another: the stage-2 seed and, where the rows have it, the data
+    seed (a sweep over data seeds runs the same stage-2 seed on each)."""
+    return [c for c in ("seed", "data_seed") if c in rows.columns]
+
+
 def stages_table(stages) -> str:
-    """Markdown: what stages 0-1 reached on the training tasks, each a mean over the tasks: the
-    SAC data's first episode and its final policy, and the BCQ teachers on their own tasks."""
-    first = [s["episode_returns"][0] for s in stages.collect if s.get("episode_returns")]
-    final = [s["final_return"] for s in stages.collect if s.get("final_return") is not None]
-    teachers = [s["bcq_return"] for s in stages.teachers if s.get("bcq_return") is not None]
+    """Markdown: what stages 0-1 reached on the training tasks, each a mean over the tasks (of
+    every data seed, given a list of `Stages`): the SAC data's first episode and its final
+    policy, and the BCQ teachers on their own tasks."""
+    made = stages if isinstance(stages, (list, tuple)) else [stages]
+    collect = [s for st in made for s in st.collect]
+    first = [s["episode_returns"][0] for s in collect if s.get("episode_returns")]
+    final = [s["final_return"] for s in collect if s.get("final_return") is not None]
+    teachers = [s["bcq_return"] for st in made for s in st.teachers
+                if s.get("bcq_return") is not None]
     lines = ["| stages 0-1, training tasks | tasks | mean return |", "|---|---|---|"]
     for name, values in (("SAC data, first episode", first), ("SAC data, final policy", final),
                          ("BCQ teachers, own task", teachers)):
@@ -120,7 +130,6 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
                    distribution: str | None = None) -> str:
     """The quickstart sweep end to end with a line per stage and the final table; `distribution`
     runs the same sweep on another distribution (results/EXPERIMENT-DISTRIBUTION)."""
-    from mtbrl.config import load_preset
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.sweep import run_sweep
     from mtbrl.pipeline.runtime import ensure_ray
@@ -133,11 +142,14 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     sweep_file, spec = distribution_sweep(sweep_file, distribution, root)
     start = time.time()
     ensure_ray(address)
-    cfg = load_preset(spec.preset, spec.distributions[0])
+    # the sweep's own stage-0/1 configs: one per data seed (its `set:` applied)
+    cfgs = [spec.base_config(spec.distributions[0], spec.seeds[0], d) for d in spec.data_seeds]
+    cfg = cfgs[0]
+    seeds = "" if spec.data_seeds == [0] else f", data seeds {', '.join(map(str, spec.data_seeds))}"
     print(f"[1/4] stages 0-1: SAC data collection and BCQ teachers for {cfg.distribution} "
-          f"({cfg.collect.interactions} transitions per task)", flush=True)
-    stages = ensure_stages(cfg, root, evaluate=True)
-    rets = [s["bcq_return"] for s in stages.teachers]
+          f"({cfg.collect.interactions} transitions per task{seeds})", flush=True)
+    stages = [ensure_stages(c, root, evaluate=True) for c in cfgs]
+    rets = [s["bcq_return"] for st in stages for s in st.teachers]
     print(f"      teachers' own-task returns: mean {np.mean(rets):.1f} "
           f"(min {min(rets):.1f}, max {max(rets):.1f}) after {time.time() - start:.0f} s", flush=True)
     print(f"[2/4] stage 2: {', '.join(p['overrides'].get('method', cfg.method) for p in spec.points())} "

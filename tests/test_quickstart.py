@@ -15,7 +15,8 @@ import yaml
 from mtbrl.config import load_preset
 from mtbrl.errors import ConfigError, TaskError
 from mtbrl.pipeline.prior_mean import FILE as PRIOR_FILE, evaluate_last, read_prior_mean, trial_dir
-from mtbrl.pipeline.quickstart import PRIOR_ROW, final_table, reference_returns, run_quickstart
+from mtbrl.pipeline.quickstart import (PRIOR_ROW, final_table, reference_returns, run_quickstart,
+                                      stages_table)
 from mtbrl.pipeline.tune_job import TRIAL_STARTS
 
 
@@ -52,6 +53,16 @@ def test_final_table_by_hand():
     by_data_seed = final_table(runs, {}, prior).splitlines()
     assert by_data_seed[2] == "| full | 2 | -20.0 ± 10.0 | -5.0 | 1 |"
     assert by_data_seed[3] == f"| {PRIOR_ROW} | 2 | -50.0 ± 10.0 | -1.0 | - |"
+    # and the stages table covers every data seed's tasks
+    from types import SimpleNamespace as Made
+
+    made = [Made(collect=[{"episode_returns": [r, 0.0], "final_return": 2 * r}],
+                 teachers=[{"bcq_return": 3 * r}]) for r in (1.0, 3.0)]
+    assert stages_table(made).splitlines()[2:] == [
+        "| SAC data, first episode | 2 (2 data seeds) | 2.0 |",
+        "| SAC data, final policy | 2 (2 data seeds) | 4.0 |",
+        "| BCQ teachers, own task | 2 (2 data seeds) | 6.0 |"]
+    assert stages_table(made[0]).splitlines()[2] == "| SAC data, first episode | 1 | 1.0 |"
 
 
 def test_reference_policies_are_seeded_and_per_task():

@@ -336,7 +336,7 @@ def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_
     assert pgf.bundles == [{"CPU": 1.0}] and pgf.required_resources == {"CPU": 1.0}
     for other in ({"workers_per_trial": 2}, {"in_process": False}, {"kind": "transfer"}):
         with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial: 0' .* "
-                                              r"needs in-process stage-2 trials"):
+                                              r"needs stage-2 trials that run in-process"):
             load_sweep(write_yaml(tmp_path / "kids.yaml",
                                   {**TINY, "children_per_trial": 0, **other}))
 
@@ -366,3 +366,22 @@ def test_a_trial_with_a_torch_trainer_reports_to_tune_through_rays_bridge(
     assert sorted(metrics.epoch) == [0, 0, 1, 1]
     trials = pq.read_table(tiny_root / "results" / "bridge" / "trials.parquet").to_pylist()
     assert trials[0]["status"] == "TERMINATED" and trials[0]["epochs_done"] == 2
+
+
+@pytest.mark.parametrize("children,expected", [(0, {"cpus": None}), (1, None)])
+def test_an_in_process_trial_evaluates_itself_only_without_child_bundles(
+        monkeypatch, tmp_path, children, expected):
+    """children_per_trial 0: the trial's stage-2 loop evaluates in its own process (cpus None);
+    with child bundles it keeps the default, 1-CPU evaluation tasks placed in them."""
+    from mtbrl.pipeline import stages, train_job, tune_job
+    from mtbrl.pipeline.trials import TRIAL_KEY, Plan
+
+    seen = []
+    monkeypatch.setattr(stages, "ensure_stages", lambda cfg, root, show=True: None)
+    monkeypatch.setattr(train_job, "stage2_config",
+                        lambda *args, children=None, **kwargs: seen.append(children) or {})
+    monkeypatch.setattr(train_job, "stage2_loop", lambda config, session: None)
+    trial = load_sweep(REPO / "tune_configs" / "tiny.yaml").trials()[0]
+    plan = Plan("kids", str(tmp_path), str(tmp_path / "m"), {trial.name: trial}, children=children)
+    tune_job.trial_fn({TRIAL_KEY: trial.name}, plan)
+    assert seen == [expected]

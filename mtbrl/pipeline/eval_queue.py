@@ -10,7 +10,8 @@ a time (the next one waits for it, and the last epoch evaluates after it and wai
 A checkpoint holds the running evaluation's policy copy and the rows that wait for it
 (`state_dict`); a run resumed from it starts that evaluation again (`load_state_dict`) and
 writes the same rows. Without reserved CPUs (children cpus None: a Train job evaluates in
-rank 0 itself), or with children["overlap"] False, every evaluation is waited for at once.
+rank 0 itself, and so does an in-process sweep trial of `children_per_trial: 0`), or with
+children["overlap"] False, every evaluation is waited for at once, in this process.
 """
 
 from __future__ import annotations

@@ -68,7 +68,8 @@ def stages_table(stages) -> str:
     for name, values in (("SAC data, first episode", first), ("SAC data, final policy", final),
                          ("BCQ teachers, own task", teachers)):
         if values:
-            lines.append(f"| {name} | {len(values)} | {np.mean(values):.1f} |")
+            seeds = f" ({len(made)} data seeds)" if len(made) > 1 else ""
+            lines.append(f"| {name} | {len(values)}{seeds} | {np.mean(values):.1f} |")
     return "\n".join(lines)
 
 

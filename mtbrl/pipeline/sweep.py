@@ -175,8 +175,8 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if spec.children_per_trial == 0 and (not spec.runs_in_process or "transfer" in
                                          {g.get("kind", spec.kind) for g in spec.grids}):
         raise ConfigError(f"{where}: 'children_per_trial: 0' (evaluations in the trial's own "
-                          "process) needs in-process stage-2 trials: no 'workers_per_trial' "
-                          "above 1, no 'in_process: false', no transfer trials")
+                          "process) needs stage-2 trials that run in-process (in_process, "
+                          "by default with workers_per_trial 1), no transfer trials")
     for i, grid in enumerate(spec.grids):
         name = "grid" if "grid" in raw else f"grids[{i}]"
         kind = grid.get("kind", spec.kind)

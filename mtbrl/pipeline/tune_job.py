@@ -344,8 +344,10 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
                                       verbose=0))
     if show:
         held = f"{per_trial:g} CPU" + ("" if per_trial == 1 else "s")
-        print(f"sweep {plan.experiment}: {len(plan.trials)} trials, at most {limit} at a time, "
-              f"each holding {held}" + (" (resumed)" if restoring else ""), flush=True)
+        # a restored Tuner keeps the TuneConfig (max_concurrent_trials) it was started with
+        at_once = "as many at a time as when it started" if restoring else f"at most {limit} at a time"
+        print(f"sweep {plan.experiment}: {len(plan.trials)} trials, {at_once}, each holding "
+              f"{held}" + (" (resumed)" if restoring else ""), flush=True)
     grid = tuner.fit()
     outcome = [(plan.name(r.config)[1], None if r.error is None else error_line(r.error))
                for r in grid]

@@ -275,8 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mtbrl.analysis.cli import add_plot_parser
 
     add_plot_parser(sub)
-    p = sub.add_parser("quickstart", help="HalfCheetahVel end to end: data, teachers, the full "
-                                          "model and two comparisons, figures, a final table")
+    p = sub.add_parser("quickstart", help="one distribution end to end (tune_configs/quickstart.yaml: "
+                                          "UmazeGoal-M): data, teachers, the full model and two "
+                                          "comparisons, figures, a final table")
     p.add_argument("--sweep", default="tune_configs/quickstart.yaml")
     p.add_argument("--distribution", "-d", help="run the quickstart sweep on this distribution "
                                                 "instead (results/quickstart-NAME)")

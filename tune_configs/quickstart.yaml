@@ -1,7 +1,10 @@
-# What `make quickstart` runs: HalfCheetahVel on a laptop, the full model and two comparisons.
+# What `make quickstart` runs: UmazeGoal-M on a laptop, the full model and two comparisons.
+# UmazeGoal-M since 2026-12-18: on it the method shows in under 30 minutes on 2 cores, on 3 data
+# seeds (README; docs/benchmarks.md, "UmazeGoal-M at the quickstart preset on 3 data seeds").
+# HalfCheetahVel's quickstart, the README's until then: `mtbrl quickstart -d HalfCheetahVel`.
 experiment: quickstart
-description: HalfCheetahVel end to end on the quickstart preset
-distributions: [HalfCheetahVel]
+description: UmazeGoal-M end to end on the quickstart preset
+distributions: [UmazeGoal-M]
 preset: quickstart
 seeds: [0]
 # Each trial trains on one core and evaluates in its own process: two trials run side by side

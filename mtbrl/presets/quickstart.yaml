@@ -1,7 +1,8 @@
-# HalfCheetahVel end to end on 2 CPU cores: 17 min of stages 0-1 with the cores to itself, then
-# three 4,000-step stage-2 trials one at a time (106.7 min in all from a clean clone of ed22585
-# while other runs shared the cores): over the 30-minute target (issue 14, docs/benchmarks.md).
-# Sizes were measured on this 2-core machine: see docs/benchmarks.md.
+# One distribution end to end on 2 CPU cores. UmazeGoal-M (`make quickstart`): 29.6 min from a
+# clean clone with the cores to itself, 15.9 of stages 0-1 and 13.7 of three 4,000-step stage-2
+# trials two at a time (README). HalfCheetahVel: 17 min of stages 0-1 with the cores to itself;
+# its trials one at a time took 106.7 min in all from a clean clone of ed22585 while other runs
+# shared the cores. Sizes were measured on this 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:
     # 60K SAC steps, all kept (HalfCheetahVel's Table 9 size): at 40K half of each buffer is the

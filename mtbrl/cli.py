@@ -362,8 +362,12 @@ def _leave_ray() -> None:
     finalisation with the interrupted calls' threads still live (a CI run saw exit -11 there)."""
     sys.stderr.flush()
     ray = sys.modules.get("ray")
-    if ray is not None and ray.is_initialized():
-        ray.shutdown()
+    try:
+        if ray is not None and ray.is_initialized():
+            ray.shutdown()
+    except Exception as exc:  # noqa: BLE001 - the run is stopped either way: still exit 130
+        print(f"mtbrl: note: disconnecting from Ray after Ctrl-C failed ({one_line(exc)})",
+              file=sys.stderr)
 
 
 def _user_error(exc: BaseException) -> str | None:

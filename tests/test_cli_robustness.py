@@ -458,11 +458,12 @@ def test_ctrl_c_on_a_sweep_exits_130_and_a_second_driver_is_refused(
         assert (f"experiment 'ctrlc' ({results}) is in use by another live process (pid "
                 f"{proc.pid};") in second.stderr
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=180) == 130
+        code = proc.wait(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
     out, err = stdout.read_text(), stderr.read_text()
+    assert code == 130, err[-3000:]
     assert "trials finished" not in out and "Tuner.restore" not in out + err
     assert err.strip().splitlines()[-1].startswith("mtbrl: interrupted (sweep ctrlc: ")
     # the trial Tune stopped on Ctrl-C is not counted as finished (Tune counts it terminated)

@@ -27,6 +27,8 @@ from mtbrl.ranges import (RANGES, Range, check_ranges, check_resources,  # noqa:
 PRESETS = ("tiny", "quickstart", "paper")
 # `init`: "torch" (PyTorch's default) or "rlkit", the official networks' (mtbrl/nets/mlp.py)
 Init = Literal["torch", "rlkit"]
+# "auto": bf16 where the device multiplies bf16 natively (nets/device.py, native_bf16), else fp32
+Precision = Literal["fp32", "bf16", "auto"]
 
 
 @dataclass(frozen=True)
@@ -95,8 +97,10 @@ class BCQConfig:
     eval_episodes: int = 1
     # "bf16": the VAE (encoder and decoder; the target's n_candidates samples) under bf16 autocast,
     # the critics and the perturbation network in fp32. Not the official code's (fp32 throughout).
-    # A teacher's decoder is read by stage 2 (algos/distill.py) as its network, in fp32.
-    vae_precision: Literal["fp32", "bf16"] = field(default="fp32", metadata=LATER)
+    # A teacher's decoder is read by stage 2 (algos/distill.py) as its network, in fp32. "auto":
+    # bf16 only where the device has native bf16 matmuls (a CPU without AMX or AVX512-BF16
+    # emulates them, 30-60x slower than fp32: docs/benchmarks.md), else fp32.
+    vae_precision: Precision = field(default="fp32", metadata=LATER)
 
 
 @dataclass(frozen=True)
@@ -147,7 +151,7 @@ class DistillConfig:
     n_candidates: int = 10
     nr_contexts: int = 10  # "no_relabelling": candidate contexts per task (Table 5)
     full_context_size: int = 128  # "no_relabelling" and "neither" (Tables 5, 7)
-    precision: Literal["fp32", "bf16"] = "fp32"
+    precision: Precision = "fp32"  # the distillation step under bf16 autocast; "auto" as BCQ's
     compile: bool = False  # torch.compile the step's networks: faster steps, minutes to compile
     init: Init = "torch"  # q_phi and the students Q_D, G_D, xi_D
     standardise: bool = False  # inputs standardised by the data's statistics (not the official code's)
@@ -165,7 +169,7 @@ class ContextualBCQConfig:
     vae_trains_encoder: bool = False  # Alg. 7 line 14: TD loss only; the code also let the VAE in
     standardise: bool = False  # as DistillConfig.standardise: s and the context standardised
     # as BCQConfig.vae_precision, for this VAE
-    vae_precision: Literal["fp32", "bf16"] = field(default="fp32", metadata=LATER)
+    vae_precision: Precision = field(default="fp32", metadata=LATER)
 
 
 @dataclass(frozen=True)

@@ -236,6 +236,29 @@ def test_full_logs_the_acceptance_of_every_task():
     np.testing.assert_allclose(row["accepted_frac_per_task"], got)
 
 
+def test_precision_auto_is_bf16_only_where_the_device_multiplies_bf16_natively(monkeypatch):
+    """`vae_precision: auto` (the quickstart's Contextual BCQ) is bf16 on a device with native
+    bf16 and fp32 elsewhere, resolved when the VAE is built; the distillation step's autocast
+    follows the same rule; any other word is one clear error."""
+    from mtbrl.errors import ConfigError
+    from mtbrl.nets import device as dev
+
+    cpu = torch.device("cpu")
+    for native, expected in ((False, "fp32"), (True, "bf16")):
+        monkeypatch.setattr(dev, "native_bf16", lambda d, n=native: n)
+        assert contextual(vae_precision="auto").bcq.vae.precision == expected
+        assert dev.resolve_precision("auto", cpu) == expected
+        assert isinstance(dev.autocast(cpu, "auto"), torch.autocast) == native
+        assert dev.resolve_precision("fp32", cpu) == "fp32" and dev.resolve_precision("bf16", cpu) == "bf16"
+    monkeypatch.undo()
+    here = any(getattr(torch.cpu, n, lambda: False)() for n in ("_is_amx_tile_supported",
+                                                                "_is_avx512_bf16_supported"))
+    assert dev.native_bf16(cpu) == here
+    assert contextual(vae_precision="auto").bcq.vae.precision == ("bf16" if here else "fp32")
+    with pytest.raises(ConfigError, match="precision must be fp32, bf16 or auto, got 'half'"):
+        dev.resolve_precision("half", cpu)
+
+
 def test_vae_precision_bf16_runs_the_vae_in_bf16_and_only_the_vae():
     """`contextual_bcq.vae_precision: bf16` reaches Contextual BCQ's VAE: its outputs stay fp32 and
     near the fp32 VAE's with the same weights, but are computed in bf16 (they differ); the critics

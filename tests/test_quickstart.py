@@ -62,7 +62,7 @@ def test_final_table_by_hand():
         "| SAC data, first episode | 2 (2 data seeds) | 2.0 |",
         "| SAC data, final policy | 2 (2 data seeds) | 4.0 |",
         "| BCQ teachers, own task | 2 (2 data seeds) | 6.0 |"]
-    assert stages_table(made[0]).splitlines()[2] == "| SAC data, first episode | 1 | 1.0 |"
+    assert stages_table(made[:1]).splitlines()[2] == "| SAC data, first episode | 1 | 1.0 |"
 
 
 def test_reference_policies_are_seeded_and_per_task():

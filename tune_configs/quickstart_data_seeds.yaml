@@ -5,11 +5,12 @@
 # `mtbrl quickstart --sweep tune_configs/quickstart_data_seeds.yaml -d NAME` runs it on another
 # distribution, with the final table (mean ± std over the two data seeds) and z at the prior mean.
 experiment: quickstart_data_seeds
-description: full, Contextual BCQ and neither on HalfCheetahVel at the quickstart preset, data seeds 1-2
-distributions: [HalfCheetahVel]
+description: full, Contextual BCQ and neither on UmazeGoal-M at the quickstart preset, data seeds 1-2
+distributions: [UmazeGoal-M]
 preset: quickstart
 seeds: [0]
 data_seeds: [1, 2]
 children_per_trial: 0  # as tune_configs/quickstart.yaml: two trials side by side on 2 cores
 grid:
-  method: {grid_search: [full, neither, contextual_bcq]}
+  # the longest trial (Contextual BCQ) second, as in quickstart.yaml: it starts with the first pair
+  method: {grid_search: [full, contextual_bcq, neither]}

@@ -40,9 +40,33 @@ def resolve_device(spec: str | torch.device) -> torch.device:
     return torch.device("cuda", index)
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether `device` multiplies bf16 matrices in hardware: a CUDA device that supports bf16,
+    or a CPU with AMX tiles or AVX512-BF16. Elsewhere torch's CPU kernels convert element by
+    element: a 12,800 x 512 x 512 bf16 matmul took 5.2 s on an AVX2-only CPU where fp32 took
+    80 ms (docs/benchmarks.md, "Contextual BCQ's VAE in bf16")."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """A config's precision as run on `device`: "auto" is "bf16" where `native_bf16(device)`,
+    else "fp32"; "fp32" and "bf16" are kept as given."""
+    if precision == "auto":
+        return "bf16" if native_bf16(torch.device(device)) else "fp32"
+    if precision not in ("fp32", "bf16"):
+        raise ConfigError(f"precision must be fp32, bf16 or auto, got {precision!r}")
+    return precision
+
+
 def autocast(device: torch.device, precision: str):
-    """bf16 autocast on `device` (CPU or CUDA) for precision "bf16"; nothing for "fp32"."""
-    if precision == "fp32":
+    """bf16 autocast on `device` (CPU or CUDA) for precision "bf16" (and "auto" where the
+    device has native bf16); nothing for "fp32"."""
+    if resolve_precision(precision, device) == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device.type, dtype=torch.bfloat16)
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mtbrl.nets.device import autocast
+from mtbrl.nets.device import autocast, resolve_precision
 from mtbrl.nets.ensemble import EnsembleMLP
 
 
@@ -21,7 +21,7 @@ class ConditionalVAE(nn.Module):
     `precision` "bf16" runs both networks under bf16 autocast (their outputs back in fp32): at
     Contextual BCQ's quickstart size the 512-wide decoder, fed n_candidates samples per target
     transition, is most of a training step. "fp32" (the default, the official code's) runs them
-    as they are.
+    as they are; "auto" is resolved here, on the VAE's device (nets/device.py, resolve_precision).
     """
 
     precision = "fp32"  # a class default: a VAE pickled before the option acts as it did
@@ -31,7 +31,7 @@ class ConditionalVAE(nn.Module):
                  device: torch.device | str | None = None, precision: str = "fp32"):
         super().__init__()
         self.latent_dim, self.max_action, self.latent_clip = latent_dim, max_action, latent_clip
-        self.precision = precision
+        self.precision = resolve_precision(precision, torch.device(device or "cpu"))
         self.encoder = EnsembleMLP(members, cond_dim + action_dim, hidden, 2 * latent_dim, device=device)
         self.decoder = EnsembleMLP(members, cond_dim + latent_dim, hidden, action_dim, device=device)
 

@@ -54,11 +54,10 @@ def _seed_keys(rows) -> list[str]:
     return [c for c in ("seed", "data_seed") if c in rows.columns]
 
 
-def stages_table(stages) -> str:
-    """Markdown: what stages 0-1 reached on the training tasks, each a mean over the tasks (of
-    every data seed, given a list of `Stages`): the SAC data's first episode and its final
+def stages_table(made: list) -> str:
+    """Markdown: what stages 0-1 reached on the training tasks (the `Stages` of each data seed),
+    each a mean over the tasks of every data seed: the SAC data's first episode and its final
     policy, and the BCQ teachers on their own tasks."""
-    made = stages if isinstance(stages, (list, tuple)) else [stages]
     collect = [s for st in made for s in st.collect]
     first = [s["episode_returns"][0] for s in collect if s.get("episode_returns")]
     final = [s["final_return"] for s in collect if s.get("final_return") is not None]
@@ -132,7 +131,7 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     """The quickstart sweep end to end with a line per stage and the final table; `distribution`
     runs the same sweep on another distribution (results/EXPERIMENT-DISTRIBUTION)."""
     from mtbrl.pipeline.stages import ensure_stages
-    from mtbrl.pipeline.sweep import run_sweep
+    from mtbrl.pipeline.sweep import run_sweep, stage01_configs
     from mtbrl.pipeline.runtime import ensure_ray
 
     sweep_file = Path(sweep_file)
@@ -143,8 +142,8 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     sweep_file, spec = distribution_sweep(sweep_file, distribution, root)
     start = time.time()
     ensure_ray(address)
-    # the sweep's own stage-0/1 configs: one per data seed (its `set:` applied)
-    cfgs = [spec.base_config(spec.distributions[0], spec.seeds[0], d) for d in spec.data_seeds]
+    # the stage 0-1 configs the sweep's trials need (one per data seed), as run_sweep makes them
+    cfgs = list(stage01_configs(spec.trials()).values())
     cfg = cfgs[0]
     seeds = "" if spec.data_seeds == [0] else f", data seeds {', '.join(map(str, spec.data_seeds))}"
     print(f"[1/4] stages 0-1: SAC data collection and BCQ teachers for {cfg.distribution} "

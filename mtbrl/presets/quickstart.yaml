@@ -49,9 +49,11 @@ defaults:
     vae_hidden: [512, 512, 512]
     actor_hidden: [128, 128, 128]
     batch_size: 128  # per task per step (the official in_mdp_batch_size)
-    # the VAE under bf16 autocast: 2.11x per step; on data seed 0 the same learning curve as fp32
-    # (10 evaluations within noise of each other, final -536.4 vs -481.4; docs/benchmarks.md)
-    vae_precision: bf16
+    # the VAE under bf16 autocast where the CPU (AMX, AVX512-BF16) or GPU multiplies bf16 natively:
+    # 2.11x per step on an AMX Xeon, with the same learning curve as fp32 (10 evaluations within
+    # noise of each other, final -536.4 vs -481.4); an AVX2-only CPU emulates bf16 34x slower than
+    # fp32, so there it stays fp32 (docs/benchmarks.md, "Contextual BCQ's VAE in bf16")
+    vae_precision: auto
   pearl: {latent_dim: 5, hidden: [128, 128, 128], standardise: true}  # the same inputs
   # 4,000 steps: at 2,000 G_D (standardised) is at 0.026 per dimension and the students stand
   # where their teachers run; at 4,000 they run as the teachers do on training tasks

@@ -121,13 +121,18 @@ def test_relabelled_rewards_are_the_ensemble_mean_and_rejections_exactly_above_t
                  for _ in range(2)]
     relabeller = Relabeller(ensembles)
     obs, act, nxt = torch.randn(50, 3), torch.randn(50, 2), torch.randn(50, 3)
-    stds = torch.stack([e.mean_std(obs, act)[1][:, 0] for e in ensembles])
-    threshold = stds.median().item()
+    # the threshold is one of the stds the relabeller computes itself (its stacked ensembles):
+    # that transition must be rejected (strictly below accepts). Each member ensemble's own
+    # mean_std agrees with the stacked one to rounding only, which differs between CPU kernels
+    # (an AVX2 CPU put the median's own std an ulp off), so it is compared with a tolerance.
+    stacked = relabeller.reward(obs, act)[1][..., 0]
+    threshold = stacked.median().item()
     reward, new_next, accepted = relabeller(obs, act, nxt, threshold)
+    assert torch.equal(accepted, stacked < threshold) and (stacked == threshold).sum() >= 1
     for i, e in enumerate(ensembles):
         mean, std = e.mean_std(obs, act)
         torch.testing.assert_close(reward[i], mean)
-        assert torch.equal(accepted[i], std[:, 0] < threshold)
+        torch.testing.assert_close(stacked[i], std[:, 0])
     torch.testing.assert_close(new_next[0], nxt)  # rewards only: next states are kept
     assert 0 < accepted.sum() < accepted.numel()
 

@@ -8,6 +8,7 @@ worker) and handed to every algorithm, which creates its modules, buffers and ma
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import torch
 
@@ -40,6 +41,7 @@ def resolve_device(spec: str | torch.device) -> torch.device:
     return torch.device("cuda", index)
 
 
+@functools.cache  # the hardware does not change: the step's autocast asks once per device
 def native_bf16(device: torch.device) -> bool:
     """Whether `device` multiplies bf16 matrices in hardware: a CUDA device that supports bf16,
     or a CPU with AMX tiles or AVX512-BF16. Elsewhere torch's CPU kernels convert element by

@@ -130,8 +130,8 @@ def test_presets_never_exceed_a_distributions_lengths(preset):
     if preset == "quickstart":
         assert load_preset(preset, "HalfCheetahVel").collect.interactions == 60_000
         assert load_preset(preset, "UmazeGoal-M").collect.interactions == 30_000
-        assert load_preset(preset, "UmazeGoal-M").collect.sac_steps == 60_000
-        over = load_preset(preset, "UmazeGoal-M", collect={"interactions": 50_000})
+        assert load_preset(preset, "UmazeGoal-M").collect.sac_steps == 30_000  # its data's length
+        over = load_preset(preset, "UmazeGoal-M", collect={"interactions": 50_000, "sac_steps": 50_000})
         assert over.collect.interactions == 50_000
 
 

@@ -104,10 +104,12 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
         "experiment": "qs_tiny", "distributions": ["HalfCheetahVel"], "preset": "tiny", "seeds": [0],
         "children_per_trial": 0,  # as tune_configs/quickstart.yaml: trials evaluate in-process
         "set": {"stage2.epochs": 2, "evaluation.intermediate_episodes": 2},
-        "grid": {"method": {"grid_search": ["full", "contextual_bcq", "neither"]}}}))
+        # as tune_configs/quickstart.yaml: Contextual BCQ on 2 cores after the others on 1 each
+        "cpus_per_worker": {"contextual_bcq": 2},
+        "grid": {"method": {"grid_search": ["full", "neither", "contextual_bcq"]}}}))
     table = run_quickstart(tiny_root, sweep)
     out = capsys.readouterr().out
-    for stage in ("[1/4] stages 0-1", "[2/4] stage 2: full, contextual_bcq, neither",
+    for stage in ("[1/4] stages 0-1", "[2/4] stage 2: full, neither, contextual_bcq",
                   "[3/4] figures", "[4/4] test returns", "quickstart finished in"):
         assert stage in out
     main, stages, accepted = table.split("\n\n")
@@ -156,6 +158,9 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     runs = tiny_root / "runs" / "sweeps" / "qs_tiny"
     starts = {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")}
     assert len(starts) == 3
+    # each trial held, and set its torch threads to, its own stage2.cpus_per_worker
+    held = {name.split("-")[1]: line.split("cpus=")[1].strip() for name, line in starts.items()}
+    assert held == {"full": "1", "neither": "1", "contextual_bcq": "2"}
     again = run_quickstart(tiny_root, sweep)
     assert again == table
     assert {p.parent.name: p.read_text() for p in runs.glob(f"*/{TRIAL_STARTS}")} == starts, \

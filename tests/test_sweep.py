@@ -33,6 +33,7 @@ def write_yaml(path: Path, data: dict) -> Path:
 
 
 TINY = yaml.safe_load((REPO / "tune_configs" / "tiny.yaml").read_text())
+TINY_ALL = {**TINY, "grid": {"method": {"grid_search": ["full", "neither", "contextual_bcq"]}}}
 TINY_LR = load_sweep(REPO / "tune_configs" / "tiny.yaml").trials()[0].cfg.distill.lr
 
 
@@ -45,6 +46,8 @@ TINY_LR = load_sweep(REPO / "tune_configs" / "tiny.yaml").trials()[0].cfg.distil
     ({"grid": {"distill.next_state_threshold": {"grid_search": [0.2]}}},
      r"next_state_threshold is set but HalfCheetahVel's tasks differ only in reward"),
     ({"grid": {"distill.margin": {"between": [0, 1]}}}, r"grid\.distill\.margin must be a value or one of"),
+    ({"cpus_per_worker": 0}, r"bad\.yaml: 'cpus_per_worker' must be an integer >= 1 or a mapping"),
+    ({"cpus_per_worker": {"cbcq": 2}}, r"bad\.yaml: cpus_per_worker: unknown method 'cbcq'"),
 ])
 def test_bad_sweep_files_are_one_clear_error(tmp_path, change, message):
     bad = write_yaml(tmp_path / "bad.yaml", {**TINY, **change})
@@ -334,6 +337,25 @@ def test_trials_reserve_their_child_tasks_through_a_placement_group_factory(tmp_
     pgf = reservation(Plan("kids", str(tmp_path), str(tmp_path / "m"), {},
                            children=alone.children_per_trial))
     assert pgf.bundles == [{"CPU": 1.0}] and pgf.required_resources == {"CPU": 1.0}
+    # cpus_per_worker per method: that method's trials hold (and train on) more, the others
+    # keep their preset's, and no trial's name or params change
+    from mtbrl.pipeline.trials import TRIAL_KEY
+    from mtbrl.pipeline.tune_job import TrialResources
+
+    plain = {t.name: t for t in load_sweep(write_yaml(tmp_path / "p.yaml", TINY_ALL)).trials()}
+    spec = load_sweep(write_yaml(tmp_path / "c.yaml", {**TINY_ALL, "children_per_trial": 0,
+                                                        "cpus_per_worker": {"neither": 2}}))
+    trials = {t.name: t for t in spec.trials()}
+    assert trials.keys() == plain.keys()
+    assert all(t.params == plain[t.name].params for t in trials.values())
+    cpus = {t.cfg.method: t.cfg.stage2.cpus_per_worker for t in trials.values()}
+    assert cpus["neither"] == 2 and cpus["full"] == 1 == cpus["contextual_bcq"]
+    resources = TrialResources(Plan("c", str(tmp_path), str(tmp_path / "m"), trials, children=0))
+    heads = {t.cfg.method: resources({TRIAL_KEY: n}).bundles for n, t in trials.items()}
+    assert heads["neither"] == [{"CPU": 2.0}] and heads["full"] == [{"CPU": 1.0}]
+    assert resources.held() == [1.0, 2.0]
+    every = load_sweep(write_yaml(tmp_path / "e.yaml", {**TINY_ALL, "cpus_per_worker": 3}))
+    assert {t.cfg.stage2.cpus_per_worker for t in every.trials()} == {3}
     for other in ({"workers_per_trial": 2}, {"in_process": False}, {"kind": "transfer"}):
         with pytest.raises(ConfigError, match=r"kids\.yaml: 'children_per_trial: 0' .* "
                                               r"needs stage-2 trials that run in-process"):

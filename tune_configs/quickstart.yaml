@@ -8,9 +8,12 @@ description: UmazeGoal-M end to end on the quickstart preset
 distributions: [UmazeGoal-M]
 preset: quickstart
 seeds: [0]
-# Each trial trains on one core and evaluates in its own process: two trials run side by side
-# on 2 cores, where a trial with an evaluation bundle held both and left one idle (the same
-# returns: the evaluation seeds fix them; docs/benchmarks.md, "Every distribution end to end")
+# Each trial trains on its own cores and evaluates in its own process (children_per_trial 0):
+# the full model and `neither` side by side on one core each, then Contextual BCQ on two. Its
+# step decodes 10 candidate actions per next state through a 512-wide VAE, 3-4x the others'
+# (docs/benchmarks.md, "Contextual BCQ on two cores"); on one core beside them it finished
+# last, alone, with the other core idle.
 children_per_trial: 0
+cpus_per_worker: {contextual_bcq: 2}
 grid:
-  method: {grid_search: [full, contextual_bcq, neither]}
+  method: {grid_search: [full, neither, contextual_bcq]}

@@ -43,6 +43,10 @@ class SweepSpec:
     # 1-CPU bundles per trial for its evaluation (and transfer) tasks, which then overlap with
     # training; 0: an in-process trial evaluates in its own process and holds 1 CPU in all
     children_per_trial: int = 1
+    # stage2.cpus_per_worker of every trial (an int), or per method ({method: cpus}, the others
+    # keep their preset's): the CPUs an in-process trial holds and trains on. A sweep-level key
+    # like the two above: where a trial runs, not what it is, so no trial's params or name
+    cpus_per_worker: int | dict[str, int] | None = None
     in_process: bool | None = None
     description: str = ""
 
@@ -98,11 +102,21 @@ class SweepSpec:
                     base = self.base_config(d, s, ds)
                     for p in self.points():
                         cfg = base.replace(p["overrides"], where=f"{self.path}: grid")
+                        cfg = self.placed(cfg)
                         params = {"distribution": d, "seed": s, "data_seed": ds, **p["overrides"]}
                         for k in samples:
                             name = trial_name(cfg.distribution, cfg.method, cfg.seed, params, k)
                             out.append(Trial(name, p["kind"], params, cfg, k, sampled))
         return out
+
+    def placed(self, cfg: ExperimentConfig) -> ExperimentConfig:
+        """`cfg` with the CPUs `cpus_per_worker` gives its method (unchanged without one)."""
+        cpus = self.cpus_per_worker
+        if isinstance(cpus, dict):
+            cpus = cpus.get(cfg.method)
+        if cpus is None or cpus == cfg.stage2.cpus_per_worker:
+            return cfg
+        return cfg.replace({"stage2.cpus_per_worker": cpus}, where=f"{self.path}: cpus_per_worker")
 
     def check_sampled(self) -> None:
         """Type-check every candidate value of the sampled entries (the ends of a range)."""
@@ -126,7 +140,7 @@ def _bounds(value: Any) -> list:
 
 TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions", "preset", "seeds",
             "data_seeds", "grid", "grids", "set", "num_samples", "max_concurrent_trials",
-            "workers_per_trial", "children_per_trial", "in_process"}
+            "workers_per_trial", "children_per_trial", "cpus_per_worker", "in_process"}
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
@@ -153,6 +167,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
                      max_concurrent_trials=_typed(raw, "max_concurrent_trials", int, None, where),
                      workers_per_trial=_typed(raw, "workers_per_trial", int, 1, where),
                      children_per_trial=_typed(raw, "children_per_trial", int, 1, where),
+                     cpus_per_worker=_cpus(raw, where),
                      in_process=_typed(raw, "in_process", bool, None, where),
                      description=_typed(raw, "description", str, "", where))
     name = spec.experiment
@@ -227,6 +242,24 @@ def _typed(raw: dict, key: str, tp: type, default: Any, where: str) -> Any:
     value = raw[key]
     if not isinstance(value, tp) or (tp is int and isinstance(value, bool)):
         raise ConfigError(f"{where}: '{key}' must be {tp.__name__}, got {value!r}")
+    return value
+
+
+def _cpus(raw: dict, where: str) -> int | dict[str, int] | None:
+    """`cpus_per_worker`: an integer >= 1, or a mapping of method names to such integers."""
+    from mtbrl.methods import METHODS
+
+    value = raw.get("cpus_per_worker")
+    if value is None:
+        return None
+    counts = value.values() if isinstance(value, dict) else [value]
+    if not all(isinstance(c, int) and not isinstance(c, bool) and c >= 1 for c in counts):
+        raise ConfigError(f"{where}: 'cpus_per_worker' must be an integer >= 1 or a mapping of "
+                          f"methods to integers >= 1, got {value!r}")
+    unknown = sorted(set(value) - set(METHODS)) if isinstance(value, dict) else []
+    if unknown:
+        raise ConfigError(f"{where}: cpus_per_worker: unknown method '{unknown[0]}'; expected "
+                          f"one of: {', '.join(METHODS)}")
     return value
 
 

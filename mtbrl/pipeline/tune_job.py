@@ -75,13 +75,42 @@ def param_space(plan: Plan, sampled: dict) -> dict:
     return space
 
 
-def reservation(plan: Plan) -> tune.PlacementGroupFactory:
-    """The trial's bundle (1 CPU and `plan.gpus` GPUs in-process; none when it only drives a
-    TorchTrainer, whose workers Train reserves) and `plan.children` 1-CPU bundles for its child
-    tasks (evaluation, transfer runs): Tune places every child task of the trial in them. With
-    none (an in-process trial that evaluates itself) the trial holds its own bundle only."""
-    head = {"CPU": 1.0, **({"GPU": plan.gpus} if plan.gpus else {})} if plan.in_process else {}
+def reservation(plan: Plan, cpus: int = 1) -> tune.PlacementGroupFactory:
+    """The trial's bundle (`cpus` CPUs, its stage2.cpus_per_worker, and `plan.gpus` GPUs
+    in-process; none when it only drives a TorchTrainer, whose workers Train reserves) and
+    `plan.children` 1-CPU bundles for its child tasks (evaluation, transfer runs): Tune places
+    every child task of the trial in them. With none (an in-process trial that evaluates itself)
+    the trial holds its own bundle only."""
+    head = ({"CPU": float(cpus), **({"GPU": plan.gpus} if plan.gpus else {})}
+            if plan.in_process else {})
     return tune.PlacementGroupFactory([head] + [{"CPU": 1.0}] * plan.children)
+
+
+CPUS_KEY = "stage2.cpus_per_worker"
+
+
+class TrialResources:
+    """Tune's request for each trial (`tune.with_resources` takes a function of the trial's
+    config): an in-process trial holds its own `stage2.cpus_per_worker` CPUs, and its stage-2
+    loop sets torch's threads to what Ray assigned, so one sweep can give one method more cores
+    than another (the quickstart's Contextual BCQ). Keeps only what the request needs, not the
+    trials' configs."""
+
+    def __init__(self, plan: Plan):
+        self.cpus = {name: t.cfg.stage2.cpus_per_worker for name, t in plan.trials.items()}
+        self.shape = Plan(plan.experiment, plan.root, plan.table, {}, in_process=plan.in_process,
+                          children=plan.children, gpus=plan.gpus)
+
+    def cpus_of(self, config: dict) -> int:
+        return config.get(CPUS_KEY) or self.cpus[config[TRIAL_KEY]]  # a value Tune drew first
+
+    def __call__(self, config: dict) -> tune.PlacementGroupFactory:
+        return reservation(self.shape, self.cpus_of(config))
+
+    def held(self, workers_cpus: int = 0) -> list[float]:
+        """The CPUs each trial holds, its workers' included (`workers_cpus`, not in-process)."""
+        return sorted({sum(b.get("CPU", 0) for b in reservation(self.shape, c).bundles)
+                       + workers_cpus for c in self.cpus.values()} or {1.0})
 
 
 def trial_fn(config: dict, plan: Plan) -> None:
@@ -93,8 +122,10 @@ def trial_fn(config: dict, plan: Plan) -> None:
     root = Path(plan.root)
     run_dir = root / "runs" / "sweeps" / plan.experiment / trial.name
     run_dir.mkdir(parents=True, exist_ok=True)
+    from mtbrl.pipeline.runtime import assigned_cpus
+
     with open(run_dir / TRIAL_STARTS, "a") as f:  # one line per start: a resumed trial adds one
-        f.write(f"{time.time():.3f} pid={os.getpid()}\n")
+        f.write(f"{time.time():.3f} pid={os.getpid()} cpus={assigned_cpus()}\n")
     stages = ensure_stages(trial.cfg, root, show=False)
     if trial.kind == "transfer":
         _transfer_trial(trial, plan, stages)
@@ -320,13 +351,14 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
     name and its error line (None: finished)."""
     import ray
 
-    trainable = tune.with_resources(tune.with_parameters(trial_fn, plan=plan), reservation(plan))
+    resources = TrialResources(plan)
+    trainable = tune.with_resources(tune.with_parameters(trial_fn, plan=plan), resources)
     path = storage.rstrip("/") + "/" + plan.experiment
-    per_trial = sum(b.get("CPU", 0) for b in reservation(plan).bundles)
-    if not plan.in_process:
-        per_trial += plan.workers * spec.base_config(spec.distributions[0]).stage2.cpus_per_worker
+    workers = 0 if plan.in_process else (
+        plan.workers * spec.base_config(spec.distributions[0]).stage2.cpus_per_worker)
+    held = resources.held(workers)
     cpus = ray.cluster_resources().get("CPU", 1)
-    limit = spec.max_concurrent_trials or max(1, int(cpus // per_trial))
+    limit = spec.max_concurrent_trials or max(1, int(cpus // held[0]))
     restoring = resume and tune.Tuner.can_restore(path)
     n_trials = len(plan.trials)
     # trials checkpoint every epoch, so Tune snapshots its state often; on purpose, not a warning
@@ -343,7 +375,8 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
                                       checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
                                       verbose=0))
     if show:
-        held = f"{per_trial:g} CPU" + ("" if per_trial == 1 else "s")
+        held = (f"{held[0]:g} CPU" + ("" if held[0] == 1 else "s") if len(held) == 1
+                else f"{held[0]:g} to {held[-1]:g} CPUs")
         # a restored Tuner keeps the TuneConfig (max_concurrent_trials) it was started with
         at_once = "as many at a time as when it started" if restoring else f"at most {limit} at a time"
         print(f"sweep {plan.experiment}: {len(plan.trials)} trials, {at_once}, each holding "

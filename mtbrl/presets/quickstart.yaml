@@ -76,7 +76,7 @@ defaults:
       separate_critic_batches: true
       policy_target_rate: 0.1
 # Per distribution, only scale; the lengths above are capped at each distribution's own
-# (mtbrl.config.CAPPED: UmazeGoal-M keeps 30K transitions of its 60K SAC steps), and a length set
+# (mtbrl.config.CAPPED: UmazeGoal-M keeps its 30K transitions), and a length set
 # here is below the distribution's own (tests/test_presets.py).
 distributions:
   # 348-dimensional states: a 5-task SAC step costs 14 ms and a 5-teacher BCQ step 46 ms here
@@ -86,5 +86,10 @@ distributions:
     collect: {interactions: 40000, sac_steps: 40000}
     teachers: {bcq: {steps: 10000}}
   HumanoidDir: *humanoid
+  UmazeGoal-M:
+    # its data is the first 30K transitions of the SAC run, and the SAC steps after them change
+    # nothing in it (the same arrays, checked): 30K steps, not 60K, save 3.5 min of stage 0, and
+    # the final SAC return is the policy's that collected the end of the data
+    collect: {sac_steps: 30000}
   WalkerParam:
     n_train_tasks: 10  # of its 30: the same ten-task stage 0-1 as the other distributions

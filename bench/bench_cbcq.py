@@ -8,8 +8,13 @@ that a neighbour's load falls on both; prints the median seconds per step of eac
 Then the largest difference between the two VAEs' decoded actions for the same inputs (the
 weights of the fp32 run), the rounding bf16 adds to the candidates.
 
+With `--compare threads` it times instead the preset's own step (`vae_precision` resolved for
+this CPU) on 1 thread against `--threads` threads, in turns in one process: what a sweep's
+`cpus_per_worker: {contextual_bcq: N}` buys.
+
     python bench/bench_cbcq.py                           # quickstart, HalfCheetahVel, 1 thread
     python bench/bench_cbcq.py --distribution AntDir --threads 2
+    python bench/bench_cbcq.py --distribution UmazeGoal-M --compare threads --threads 2
 """
 
 from __future__ import annotations
@@ -51,10 +56,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--compare", choices=("precision", "threads"), default="precision")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
     spec = get_distribution(args.distribution)
     cfg = load_preset(args.preset, args.distribution)
+    if args.compare == "threads":
+        compare_threads(cfg, spec, args)
+        return
+    torch.set_num_threads(args.threads)
     variants = {p: build(cfg.replace({"contextual_bcq.vae_precision": p}), spec.obs_dim, spec.act_dim)
                 for p in ("fp32", "bf16")}
     times: dict[str, list[float]] = {p: [] for p in variants}
@@ -84,6 +93,30 @@ def main() -> None:
         diff = (vae.decode(cond, nu) - low.decode(cond, nu)).abs()
     print(f"  decoded actions, bf16 against fp32 (same weights, 4,096 inputs): max |diff| "
           f"{diff.max():.4f}, mean {diff.mean():.5f} (actions in [-1, 1])")
+
+
+def compare_threads(cfg, spec, args) -> None:
+    """The preset's step on 1 thread and on args.threads threads, timed in turns."""
+    counts = (1, args.threads)
+    variants = {n: build(cfg, spec.obs_dim, spec.act_dim) for n in counts}
+    times: dict[int, list[float]] = {n: [] for n in counts}
+    for n, algo in variants.items():
+        torch.set_num_threads(n)
+        algo.train_step()  # warm-up
+    for _ in range(args.rounds):
+        for n, algo in variants.items():
+            torch.set_num_threads(n)
+            start = time.perf_counter()
+            for _ in range(args.steps):
+                algo.train_step()
+            times[n].append((time.perf_counter() - start) / args.steps)
+    med = {n: statistics.median(t) for n, t in times.items()}
+    print(f"Contextual BCQ step, {args.preset} preset on {args.distribution} (vae_precision "
+          f"{cfg.contextual_bcq.vae_precision}: {variants[1].bcq.vae.precision} here), median of "
+          f"{args.rounds} rounds of {args.steps} steps:")
+    for n, t in med.items():
+        print(f"  {n} thread(s): {t * 1e3:.1f} ms/step")
+    print(f"  1 / {args.threads} threads: {med[1] / med[args.threads]:.2f}x")
 
 
 if __name__ == "__main__":

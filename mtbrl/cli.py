@@ -157,6 +157,7 @@ def cmd_evaluate(args) -> None:
     from mtbrl.algos.evaluate import PriorMeanPolicy
     from mtbrl.config import load_yaml
     from mtbrl.errors import ArtifactError
+    from mtbrl.pipeline.eval_queue import evaluation_seed
     from mtbrl.pipeline.runtime import ensure_ray
     from mtbrl.pipeline.stage2 import evaluate_policy
     from mtbrl.pipeline.train_job import POLICY_FILE, load_policy
@@ -172,14 +173,18 @@ def cmd_evaluate(args) -> None:
     policy = load_policy(run_dir)
     if args.prior_mean:
         policy = PriorMeanPolicy(policy)
+    # by default the seed of the run's evaluation after its last epoch: the run's own final
+    # returns, and with --prior-mean the quickstart table's "z at the prior mean" row
+    seed = evaluation_seed(cfg, cfg.stage2.epochs - 1) if args.seed is None else args.seed
     ensure_ray(args.address)
-    evals = evaluate_policy(policy, cfg, seed=args.seed)
+    evals = evaluate_policy(policy, cfg, seed=seed)
     reported = [e.reported_return for e in evals]
     first = [e.episode_returns[0] for e in evals]
     print(f"{cfg.method}{' (z = prior mean)' if args.prior_mean else ''} on {len(evals)} "
           f"{cfg.evaluation.split} tasks of {cfg.distribution}: return {np.mean(reported):.1f} "
           f"(episodes {cfg.evaluation.report_from}-{cfg.evaluation.episodes}), "
-          f"episode 1 {np.mean(first):.1f}")
+          f"episode 1 {np.mean(first):.1f}; seed {seed}"
+          + (" (the run's last evaluation's)" if args.seed is None else ""))
 
 
 def cmd_export_minari(args) -> None:
@@ -256,7 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--split", choices=["train", "test", "ood"])
     p.add_argument("--prior-mean", action="store_true", help="hold z at the prior mean (no inference)")
-    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--seed", type=int, help="the episodes' seed (default: the run's last "
+                   "evaluation's, so that its own final returns come back)")
     p.add_argument("--address")
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("export-minari", help="write a task batch file as a Minari dataset")

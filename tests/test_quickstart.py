@@ -132,6 +132,16 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     last = _load(results).query("trial_id == @full_id and task_index >= 0")
     last = last[last["epoch"] == last["epoch"].max()].sort_values("task_index")
     assert [e.reported_return for e in own] == pytest.approx(last["return"].tolist(), abs=1e-9)
+    # `mtbrl evaluate RUN --prior-mean` gives back the table's row: by default it takes the
+    # seed of the run's last evaluation
+    from mtbrl.cli import main as cli_main
+
+    capsys.readouterr()
+    assert cli_main(["evaluate", str(trial_dir(tiny_root, "qs_tiny", full_id)), "--prior-mean"]) == 0
+    printed = capsys.readouterr().out
+    cell = [line.split("|")[3].strip().split(" ")[0] for line in main.splitlines()
+            if line.split("|")[1].strip() == PRIOR_ROW][0]
+    assert f"return {cell} " in printed and "(the run's last evaluation's)" in printed, printed
     prior_stamp = (results / PRIOR_FILE).stat().st_mtime_ns
     png = results / "figures" / "quickstart.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -398,8 +398,9 @@ def test_an_in_process_trial_evaluates_itself_only_without_child_bundles(
     from mtbrl.pipeline import stages, train_job, tune_job
     from mtbrl.pipeline.trials import TRIAL_KEY, Plan
 
-    seen = []
-    monkeypatch.setattr(stages, "ensure_stages", lambda cfg, root, show=True: None)
+    seen, makes = [], []
+    monkeypatch.setattr(stages, "ensure_stages",
+                        lambda cfg, root, show=True, make=True: makes.append(make))
     monkeypatch.setattr(train_job, "stage2_config",
                         lambda *args, children=None, **kwargs: seen.append(children) or {})
     monkeypatch.setattr(train_job, "stage2_loop", lambda config, session: None)
@@ -407,3 +408,20 @@ def test_an_in_process_trial_evaluates_itself_only_without_child_bundles(
     plan = Plan("kids", str(tmp_path), str(tmp_path / "m"), {trial.name: trial}, children=children)
     tune_job.trial_fn({TRIAL_KEY: trial.name}, plan)
     assert seen == [expected]
+    # without child bundles it holds every CPU stage 0-1's tasks could use: it only finds them
+    assert makes == [bool(children)]
+
+
+def test_stages_that_may_not_be_made_are_an_error_naming_what_is_missing(
+        ray_session, tiny_cfg, tiny_data, tiny_teachers, tiny_root, tmp_path):
+    from mtbrl.errors import ArtifactError
+    from mtbrl.pipeline.stages import ensure_stages
+
+    with pytest.raises(ArtifactError, match=r"no valid stage-0 data for training tasks \[0, 1\]"):
+        ensure_stages(tiny_cfg, tmp_path, show=False, make=False)
+    # the shared tiny workspace: its data is there, teachers of other settings are not
+    other = tiny_cfg.replace({"teachers.bcq.steps": tiny_cfg.teachers.bcq.steps + 1})
+    with pytest.raises(ArtifactError, match=r"artifacts: no stage-1 teachers of training tasks"):
+        ensure_stages(other, tiny_root, show=False, make=False)
+    found = ensure_stages(tiny_cfg, tiny_root, show=False, make=False)
+    assert found.data_dir == tiny_data[0] and len(found.teachers) == len(tiny_teachers)

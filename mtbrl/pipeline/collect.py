@@ -25,6 +25,7 @@ from mtbrl.config import CollectConfig, EnvConfig, ExperimentConfig, stable_hash
 from mtbrl.data import read_metadata, write_task_batch
 from mtbrl.data.io import task_batch_problem
 from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
+from mtbrl.errors import ArtifactError
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
                                     task_device)
@@ -146,8 +147,9 @@ def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
 
 
 def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | None = None,
-                   show: bool = True) -> list[dict]:
-    """Collect every training task of `cfg` into `out_dir`, reusing valid files already there."""
+                   show: bool = True, make: bool = True) -> list[dict]:
+    """Collect every training task of `cfg` into `out_dir`, reusing valid files already there
+    (`make` False: only those, ArtifactError naming the tasks without one)."""
     ensure_ray(address)
     out_dir = Path(out_dir)
     tasks = train_tasks(cfg)
@@ -168,6 +170,9 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
                             "wall_s": meta.get("wall_s", 0.0), "n_transitions": meta["n_transitions"],
                             "skipped": True}
     todo = [i for group in groups for i in group]
+    if todo and not make:
+        raise ArtifactError(f"{out_dir}: no valid stage-0 data for training tasks {todo} of "
+                            f"{cfg.distribution}, and this caller does not make it")
     if show and replaced:
         print("\n".join(replaced), flush=True)
     if todo:

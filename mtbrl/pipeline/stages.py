@@ -32,12 +32,15 @@ class Stages:
 
 
 def ensure_stages(cfg: ExperimentConfig, root: str | Path, evaluate: bool = False,
-                  address: str | None = None, show: bool = True) -> Stages:
-    """Run (or reuse) the collection and the teachers that `cfg` needs."""
+                  address: str | None = None, show: bool = True, make: bool = True) -> Stages:
+    """Run (or reuse) the collection and the teachers that `cfg` needs; with `make` False only
+    find them, and raise ArtifactError naming what is missing (a caller that holds every CPU
+    its Ray tasks would need, which would otherwise wait for them for ever)."""
     start = time.time()
     data_dir = collection_dir(root, cfg)
-    collect = run_collection(cfg, data_dir, address=address, show=show)
-    teachers = run_teachers(cfg, data_dir, root, evaluate=evaluate, address=address, show=show)
+    collect = run_collection(cfg, data_dir, address=address, show=show, make=make)
+    teachers = run_teachers(cfg, data_dir, root, evaluate=evaluate, address=address, show=show,
+                            make=make)
     if show:
         print(f"stages 0-1 ready for {cfg.distribution} (data seed {cfg.data_seed}) "
               f"in {time.time() - start:.0f} s")

@@ -32,7 +32,7 @@ from mtbrl.pipeline.collect import task_file, task_groups, task_seed, train_task
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, rng_state, seed_everything,
                                     set_rng_state, set_torch_threads, task_device)
-from mtbrl.errors import TrainingError
+from mtbrl.errors import ArtifactError, TrainingError
 
 COMPONENTS = ("bcq", "reward_ensemble", "next_state_ensemble")
 
@@ -294,8 +294,10 @@ def _teachers_remote(distribution, task_indices, *args, board=None, device="auto
 
 
 def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
-                 evaluate: bool = False, address: str | None = None, show: bool = True) -> list[dict]:
-    """Stage 1 for every training task of `cfg`, one Ray task each; cached components are reused."""
+                 evaluate: bool = False, address: str | None = None, show: bool = True,
+                 make: bool = True) -> list[dict]:
+    """Stage 1 for every training task of `cfg`, one Ray task each; cached components are reused
+    (`make` False: only those, ArtifactError naming the tasks missing one)."""
     ensure_ray(address)
     tasks = train_tasks(cfg)
     teachers = cfg.teachers
@@ -318,6 +320,10 @@ def run_teachers(cfg: ExperimentConfig, data_dir: str | Path, root: str | Path,
                          "resumed_from_step": {},
                          "wall_s": {n: store.meta(n, k).get("wall_s", 0.0) for n, k in keys.items()}}
     todo = [i for group in groups for i in group]
+    if todo and not make:
+        raise ArtifactError(f"{Path(root) / 'artifacts'}: no stage-1 teachers of training tasks "
+                            f"{todo} of {cfg.distribution} for these settings, and this caller "
+                            "does not train them")
     board = ProgressBoard.remote() if todo else None
     refs = [_teachers_remote.options(num_gpus=gpus).remote(
                 cfg.distribution, group, [tasks[i] for i in group],

@@ -126,7 +126,10 @@ def trial_fn(config: dict, plan: Plan) -> None:
 
     with open(run_dir / TRIAL_STARTS, "a") as f:  # one line per start: a resumed trial adds one
         f.write(f"{time.time():.3f} pid={os.getpid()} cpus={assigned_cpus()}\n")
-    stages = ensure_stages(trial.cfg, root, show=False)
+    # the driver made stages 0-1 before Tune started; a trial without child bundles holds every
+    # CPU their Ray tasks could use, so it only finds them (an error, not a wait for ever)
+    stages = ensure_stages(trial.cfg, root, show=False,
+                           make=bool(plan.children) or not plan.in_process)
     if trial.kind == "transfer":
         _transfer_trial(trial, plan, stages)
         return

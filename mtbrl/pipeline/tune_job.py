@@ -107,14 +107,16 @@ class TrialResources:
     def __call__(self, config: dict) -> tune.PlacementGroupFactory:
         return reservation(self.shape, self.cpus_of(config))
 
-    def held(self, workers_cpus: int = 0) -> list[float]:
-        """The CPUs each trial holds, its workers' included (`workers_cpus`, not in-process)."""
+    def held(self, workers: int = 0) -> list[float]:
+        """The distinct CPU counts the trials hold, with their Train `workers`' (not in-process:
+        `workers` x its stage2.cpus_per_worker), smallest first."""
         return sorted({sum(b.get("CPU", 0) for b in reservation(self.shape, c).bundles)
-                       + workers_cpus for c in self.cpus.values()} or {1.0})
+                       + workers * c for c in self.cpus.values()} or {1.0})
 
 
 def trial_fn(config: dict, plan: Plan) -> None:
     """One trial: a stage-2 run (or, kind=transfer, a trained policy and its transfer runs)."""
+    from mtbrl.pipeline.runtime import assigned_cpus
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.train_job import run_stage2, stage2_config, stage2_loop
 
@@ -122,8 +124,6 @@ def trial_fn(config: dict, plan: Plan) -> None:
     root = Path(plan.root)
     run_dir = root / "runs" / "sweeps" / plan.experiment / trial.name
     run_dir.mkdir(parents=True, exist_ok=True)
-    from mtbrl.pipeline.runtime import assigned_cpus
-
     with open(run_dir / TRIAL_STARTS, "a") as f:  # one line per start: a resumed trial adds one
         f.write(f"{time.time():.3f} pid={os.getpid()} cpus={assigned_cpus()}\n")
     # the driver made stages 0-1 before Tune started; a trial without child bundles holds every
@@ -357,9 +357,7 @@ def launch(spec, plan: Plan, storage: str, out: Path, resume: bool = False,
     resources = TrialResources(plan)
     trainable = tune.with_resources(tune.with_parameters(trial_fn, plan=plan), resources)
     path = storage.rstrip("/") + "/" + plan.experiment
-    workers = 0 if plan.in_process else (
-        plan.workers * spec.base_config(spec.distributions[0]).stage2.cpus_per_worker)
-    held = resources.held(workers)
+    held = resources.held(0 if plan.in_process else plan.workers)
     cpus = ray.cluster_resources().get("CPU", 1)
     limit = spec.max_concurrent_trials or max(1, int(cpus // held[0]))
     restoring = resume and tune.Tuner.can_restore(path)

@@ -1,7 +1,7 @@
 # What `make quickstart` runs: UmazeGoal-M on a laptop, the full model and two comparisons.
-# UmazeGoal-M since 2026-12-18: on it the method shows in under 30 minutes on 2 AMX Xeon cores
-# (about 45 estimated on an AVX2-only CPU, where Contextual BCQ runs fp32), on 3 data seeds
-# (README; docs/benchmarks.md, "UmazeGoal-M at the quickstart preset on 3 data seeds").
+# UmazeGoal-M since 2026-12-18: on it the method shows, on 3 data seeds (README; docs/benchmarks.md,
+# "UmazeGoal-M at the quickstart preset on 3 data seeds"), in 36.6 min on 2 AVX2 EPYC cores
+# (Contextual BCQ fp32) and 29.6 on 2 AMX Xeon cores before its present schedule (bf16 VAE).
 # HalfCheetahVel's quickstart, the README's until then: `mtbrl quickstart -d HalfCheetahVel`.
 experiment: quickstart
 description: UmazeGoal-M end to end on the quickstart preset

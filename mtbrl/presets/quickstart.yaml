@@ -1,8 +1,9 @@
-# One distribution end to end on 2 CPU cores. UmazeGoal-M (`make quickstart`): 29.6 min from a
-# clean clone on an AMX Xeon with the cores to itself (about 45 estimated on an AVX2-only CPU), 15.9 of stages 0-1 and 13.7 of three 4,000-step stage-2
-# trials two at a time (README). HalfCheetahVel: 17 min of stages 0-1 with the cores to itself;
-# its trials one at a time took 106.7 min in all from a clean clone of ed22585 while other runs
-# shared the cores. Sizes were measured on this 2-core machine: see docs/benchmarks.md.
+# One distribution end to end on 2 CPU cores. UmazeGoal-M (`make quickstart`): 36.6 min from a
+# clean clone of be3b935 on an AVX2-only EPYC, uninterrupted (12.8 of stages 0-1, 23.6 of the
+# three 4,000-step stage-2 trials), and 29.6 min earlier on an AMX Xeon (README). HalfCheetahVel:
+# 17 min of stages 0-1 with the cores to itself; its trials one at a time took 106.7 min in all
+# from a clean clone of ed22585 while other runs shared the cores. Sizes were measured on this
+# 2-core machine: see docs/benchmarks.md.
 defaults:
   collect:
     # 60K SAC steps, all kept (HalfCheetahVel's Table 9 size): at 40K half of each buffer is the

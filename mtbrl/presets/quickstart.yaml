@@ -1,5 +1,5 @@
 # One distribution end to end on 2 CPU cores. UmazeGoal-M (`make quickstart`): 36.6 min from a
-# clean clone of be3b935 on an AVX2-only EPYC, uninterrupted (12.8 of stages 0-1, 23.6 of the
+# clean clone of be3b935 on an AVX2-only EPYC, uninterrupted (12.7 of stages 0-1, 23.6 of the
 # three 4,000-step stage-2 trials), and 29.6 min earlier on an AMX Xeon (README). HalfCheetahVel:
 # 17 min of stages 0-1 with the cores to itself; its trials one at a time took 106.7 min in all
 # from a clean clone of ed22585 while other runs shared the cores. Sizes were measured on this

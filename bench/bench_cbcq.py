@@ -49,6 +49,23 @@ def build(cfg, obs: int, act: int, seed: int = 0) -> ContextualBCQ:
                          cfg.distill.encoder_hidden, batches, seed)
 
 
+def median_step(variants: dict, steps: int, rounds: int, before=lambda key: None) -> dict:
+    """Median seconds per training step of each variant, timed in turns (`rounds` rounds of
+    `steps` steps, after one warm-up step each); `before(key)` runs before each variant's turn."""
+    times: dict = {key: [] for key in variants}
+    for key, algo in variants.items():
+        before(key)
+        algo.train_step()  # warm-up
+    for _ in range(rounds):
+        for key, algo in variants.items():
+            before(key)
+            start = time.perf_counter()
+            for _ in range(steps):
+                algo.train_step()
+            times[key].append((time.perf_counter() - start) / steps)
+    return {key: statistics.median(t) for key, t in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="quickstart")
@@ -66,16 +83,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     variants = {p: build(cfg.replace({"contextual_bcq.vae_precision": p}), spec.obs_dim, spec.act_dim)
                 for p in ("fp32", "bf16")}
-    times: dict[str, list[float]] = {p: [] for p in variants}
-    for algo in variants.values():
-        algo.train_step()  # warm-up
-    for _ in range(args.rounds):
-        for p, algo in variants.items():
-            start = time.perf_counter()
-            for _ in range(args.steps):
-                algo.train_step()
-            times[p].append((time.perf_counter() - start) / args.steps)
-    med = {p: statistics.median(t) for p, t in times.items()}
+    med = median_step(variants, args.steps, args.rounds)
     c = cfg.contextual_bcq
     print(f"Contextual BCQ step, {args.preset} preset on {args.distribution} (VAE {list(c.vae_hidden)}, "
           f"critics {list(c.critic_hidden)}, {c.batch_size} x {K} transitions, "
@@ -97,20 +105,8 @@ def main() -> None:
 
 def compare_threads(cfg, spec, args) -> None:
     """The preset's step on 1 thread and on args.threads threads, timed in turns."""
-    counts = (1, args.threads)
-    variants = {n: build(cfg, spec.obs_dim, spec.act_dim) for n in counts}
-    times: dict[int, list[float]] = {n: [] for n in counts}
-    for n, algo in variants.items():
-        torch.set_num_threads(n)
-        algo.train_step()  # warm-up
-    for _ in range(args.rounds):
-        for n, algo in variants.items():
-            torch.set_num_threads(n)
-            start = time.perf_counter()
-            for _ in range(args.steps):
-                algo.train_step()
-            times[n].append((time.perf_counter() - start) / args.steps)
-    med = {n: statistics.median(t) for n, t in times.items()}
+    variants = {n: build(cfg, spec.obs_dim, spec.act_dim) for n in (1, args.threads)}
+    med = median_step(variants, args.steps, args.rounds, before=torch.set_num_threads)
     print(f"Contextual BCQ step, {args.preset} preset on {args.distribution} (vae_precision "
           f"{cfg.contextual_bcq.vae_precision}: {variants[1].bcq.vae.precision} here), median of "
           f"{args.rounds} rounds of {args.steps} steps:")

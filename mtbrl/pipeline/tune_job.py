@@ -15,6 +15,7 @@ import json
 import os
 import time
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import pyarrow as pa
@@ -98,8 +99,7 @@ class TrialResources:
 
     def __init__(self, plan: Plan):
         self.cpus = {name: t.cfg.stage2.cpus_per_worker for name, t in plan.trials.items()}
-        self.shape = Plan(plan.experiment, plan.root, plan.table, {}, in_process=plan.in_process,
-                          children=plan.children, gpus=plan.gpus)
+        self.shape = replace(plan, trials={}, stage_times={})  # what `reservation` reads
 
     def cpus_of(self, config: dict) -> int:
         return config.get(CPUS_KEY) or self.cpus[config[TRIAL_KEY]]  # a value Tune drew first

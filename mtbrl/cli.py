@@ -156,12 +156,14 @@ def cmd_evaluate(args) -> None:
 
     from mtbrl.algos.evaluate import PriorMeanPolicy
     from mtbrl.config import load_yaml
-    from mtbrl.errors import ArtifactError
+    from mtbrl.errors import ArtifactError, ConfigError
     from mtbrl.pipeline.eval_queue import evaluation_seed
     from mtbrl.pipeline.runtime import ensure_ray
     from mtbrl.pipeline.stage2 import evaluate_policy
     from mtbrl.pipeline.train_job import POLICY_FILE, load_policy
 
+    if args.draws < 1:
+        raise ConfigError(f"--draws: expected a positive number of protocol draws, got {args.draws}")
     run_dir = Path(args.run_dir)
     missing = [name for name in ("config.yaml", POLICY_FILE) if not (run_dir / name).is_file()]
     if missing:
@@ -177,14 +179,26 @@ def cmd_evaluate(args) -> None:
     # returns, and with --prior-mean the quickstart table's "z at the prior mean" row
     seed = evaluation_seed(cfg, cfg.stage2.epochs - 1) if args.seed is None else args.seed
     ensure_ray(args.address)
-    evals = evaluate_policy(policy, cfg, seed=seed)
-    reported = [e.reported_return for e in evals]
-    first = [e.episode_returns[0] for e in evals]
-    print(f"{cfg.method}{' (z = prior mean)' if args.prior_mean else ''} on {len(evals)} "
-          f"{cfg.evaluation.split} tasks of {cfg.distribution}: return {np.mean(reported):.1f} "
-          f"(episodes {cfg.evaluation.report_from}-{cfg.evaluation.episodes}), "
-          f"episode 1 {np.mean(first):.1f}; seed {seed}"
-          + (" (the run's last evaluation's)" if args.seed is None else ""))
+    label = f"{cfg.method}{' (z = prior mean)' if args.prior_mean else ''}"
+    # draw d repeats the whole protocol from seed + d * episodes: no two draws share an episode's
+    # reset seed (task i's episodes start at seed + 1000 i, pipeline/stage2.py)
+    seeds = [seed + d * cfg.evaluation.episodes for d in range(args.draws)]
+    if seeds[-1] + cfg.evaluation.episodes > seed + 1000:
+        raise ConfigError(f"--draws: at most {1000 // cfg.evaluation.episodes} draws of "
+                          f"{cfg.evaluation.episodes} episodes, got {args.draws}")
+    means = []
+    for draw, draw_seed in enumerate(seeds):
+        evals = evaluate_policy(policy, cfg, seed=draw_seed)
+        means.append(float(np.mean([e.reported_return for e in evals])))
+        first = [e.episode_returns[0] for e in evals]
+        print(f"{label} on {len(evals)} {cfg.evaluation.split} tasks of {cfg.distribution}: "
+              f"return {means[-1]:.1f} (episodes {cfg.evaluation.report_from}-"
+              f"{cfg.evaluation.episodes}), episode 1 {np.mean(first):.1f}; seed {draw_seed}"
+              + (" (the run's last evaluation's)" if args.seed is None and draw == 0 else ""))
+    if args.draws > 1:
+        print(f"{label}: return {np.mean(means):.1f} +- {np.std(means, ddof=1):.1f} "
+              f"(mean and std over {args.draws} draws of the protocol, seeds "
+              f"{', '.join(map(str, seeds))})")
 
 
 def cmd_export_minari(args) -> None:
@@ -263,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prior-mean", action="store_true", help="hold z at the prior mean (no inference)")
     p.add_argument("--seed", type=int, help="the episodes' seed (default: the run's last "
                    "evaluation's, so that its own final returns come back)")
+    p.add_argument("--draws", type=int, default=1,
+                   help="repeat the protocol this many times, each from its own episode seeds "
+                   "(from --seed on), and print the mean and std: is a lead more than noise?")
     p.add_argument("--address")
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("export-minari", help="write a task batch file as a Minari dataset")

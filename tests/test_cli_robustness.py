@@ -153,6 +153,13 @@ def test_evaluate_on_a_folder_that_is_not_a_run_is_one_line(tmp_path):
                                   "that `mtbrl distill` finished")
 
 
+def test_evaluate_with_no_draws_is_one_line(tmp_path):
+    out = mtbrl("evaluate", str(tmp_path), "--draws", "0")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == ("mtbrl: error: --draws: expected a positive number of protocol "
+                                  "draws, got 0")
+
+
 def _limit_file_size() -> None:
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG
     resource.setrlimit(resource.RLIMIT_FSIZE, (64, 64))

@@ -137,11 +137,17 @@ def test_quickstart_runs_end_to_end_and_resumes(ray_session, tiny_data, tiny_tea
     from mtbrl.cli import main as cli_main
 
     capsys.readouterr()
-    assert cli_main(["evaluate", str(trial_dir(tiny_root, "qs_tiny", full_id)), "--prior-mean"]) == 0
-    printed = capsys.readouterr().out
+    assert cli_main(["evaluate", str(trial_dir(tiny_root, "qs_tiny", full_id)), "--prior-mean",
+                     "--draws", "2"]) == 0
+    printed = capsys.readouterr().out.splitlines()
     cell = [line.split("|")[3].strip().split(" ")[0] for line in main.splitlines()
             if line.split("|")[1].strip() == PRIOR_ROW][0]
-    assert f"return {cell} " in printed and "(the run's last evaluation's)" in printed, printed
+    assert f"return {cell} " in printed[0] and "(the run's last evaluation's)" in printed[0], printed
+    # a second draw of the protocol from episode seeds of its own, then their mean and std
+    draws = [float(line.split("return ")[1].split(" ")[0]) for line in printed[:2]]
+    assert draws[0] != draws[1] and "over 2 draws" in printed[2], printed
+    mean = float(printed[2].split("return ")[1].split(" ")[0])
+    assert mean == pytest.approx(sum(draws) / 2, abs=0.051), printed
     prior_stamp = (results / PRIOR_FILE).stat().st_mtime_ns
     png = results / "figures" / "quickstart.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

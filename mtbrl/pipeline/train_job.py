@@ -199,10 +199,16 @@ def _check(metrics: dict, epoch: int, cfg: ExperimentConfig) -> None:
             raise TrainingError(f"NaN in {key} at epoch {epoch} ({cfg.method}); lower the learning "
                                 "rate or check the task batches")
     if metrics.get("accepted_frac") == 0.0:
+        d = cfg.distill  # a transition must pass both thresholds where tasks differ in dynamics
+        which, ensembles = ((f"distill.reward_threshold={d.reward_threshold}", "reward")
+                            if d.next_state_threshold is None else
+                            (f"distill.reward_threshold={d.reward_threshold} with distill."
+                             f"next_state_threshold={d.next_state_threshold}",
+                             "reward and next-state"))
         raise TrainingError(
-            f"empty context after relabelling in epoch {epoch}: distill.reward_threshold="
-            f"{cfg.distill.reward_threshold} accepted no transition of another task; raise it or "
-            "check the reward ensembles")
+            f"empty context after relabelling in epoch {epoch}: {which} accepted no transition "
+            f"of another task; raise {'it' if d.next_state_threshold is None else 'them'} or "
+            f"check the {ensembles} ensembles")
 
 
 def _train_loop_per_worker(config: dict) -> None:

@@ -129,25 +129,24 @@ def test_two_worker_gradients_equal_one_worker_gradients(stages, tiny_cfg, tiny_
     torch.testing.assert_close(one, two, rtol=1e-5, atol=1e-6)
 
 
-def test_an_empty_relabelled_context_names_every_threshold_that_rejected_it():
+@pytest.mark.parametrize("distribution, override, names", [
+    ("HalfCheetahVel", {}, "distill.reward_threshold={r} accepted no transition of another task; "
+     "raise it or check the reward ensembles"),
+    ("WalkerParam", {"distill.next_state_threshold": 0.05},
+     "distill.reward_threshold={r} with distill.next_state_threshold=0.05 accepted no transition "
+     "of another task; raise them or check the reward and next-state ensembles"),
+])
+def test_an_empty_relabelled_context_names_every_threshold_that_rejected_it(distribution, override,
+                                                                             names):
     """Where tasks differ in dynamics a transition must pass the next-state threshold too: the
     error names it (it named only the reward threshold, which WalkerParam's 0.05 run did not set)."""
     from mtbrl.config import load_preset
     from mtbrl.errors import TrainingError
     from mtbrl.pipeline.train_job import _check
 
-    reward_only = load_preset("tiny", "HalfCheetahVel")
+    cfg = load_preset("tiny", distribution).replace(override)
     with pytest.raises(TrainingError) as err:
-        _check({"accepted_frac": 0.0}, 3, reward_only)
-    assert str(err.value) == (
-        f"empty context after relabelling in epoch 3: distill.reward_threshold="
-        f"{reward_only.distill.reward_threshold} accepted no transition of another task; raise it "
-        "or check the reward ensembles")
-    dynamics = load_preset("tiny", "WalkerParam").replace({"distill.next_state_threshold": 0.05})
-    with pytest.raises(TrainingError) as err:
-        _check({"accepted_frac": 0.0}, 0, dynamics)
-    assert str(err.value) == (
-        f"empty context after relabelling in epoch 0: distill.reward_threshold="
-        f"{dynamics.distill.reward_threshold} with distill.next_state_threshold=0.05 accepted no "
-        "transition of another task; raise them or check the reward and next-state ensembles")
-    _check({"accepted_frac": 0.3}, 0, dynamics)  # some accepted: training goes on
+        _check({"accepted_frac": 0.0}, 3, cfg)
+    assert str(err.value) == ("empty context after relabelling in epoch 3: "
+                              + names.format(r=cfg.distill.reward_threshold))
+    _check({"accepted_frac": 0.3}, 3, cfg)  # some accepted: training goes on

@@ -159,7 +159,7 @@ def cmd_evaluate(args) -> None:
     from mtbrl.errors import ArtifactError, ConfigError
     from mtbrl.pipeline.eval_queue import evaluation_seed
     from mtbrl.pipeline.runtime import ensure_ray
-    from mtbrl.pipeline.stage2 import evaluate_policy
+    from mtbrl.pipeline.stage2 import draw_seeds, start_evaluation
     from mtbrl.pipeline.train_job import POLICY_FILE, load_policy
 
     if args.draws < 1:
@@ -180,15 +180,11 @@ def cmd_evaluate(args) -> None:
     seed = evaluation_seed(cfg, cfg.stage2.epochs - 1) if args.seed is None else args.seed
     ensure_ray(args.address)
     label = f"{cfg.method}{' (z = prior mean)' if args.prior_mean else ''}"
-    # draw d repeats the whole protocol from seed + d * episodes: no two draws share an episode's
-    # reset seed (task i's episodes start at seed + 1000 i, pipeline/stage2.py)
-    seeds = [seed + d * cfg.evaluation.episodes for d in range(args.draws)]
-    if seeds[-1] + cfg.evaluation.episodes > seed + 1000:
-        raise ConfigError(f"--draws: at most {1000 // cfg.evaluation.episodes} draws of "
-                          f"{cfg.evaluation.episodes} episodes, got {args.draws}")
+    seeds = draw_seeds(seed, args.draws, cfg.evaluation.episodes)
+    pending = [start_evaluation(policy, cfg, seed=s) for s in seeds]  # every draw at once
     means = []
-    for draw, draw_seed in enumerate(seeds):
-        evals = evaluate_policy(policy, cfg, seed=draw_seed)
+    for draw, (draw_seed, evaluation) in enumerate(zip(seeds, pending)):
+        evals = evaluation.result()
         means.append(float(np.mean([e.reported_return for e in evals])))
         first = [e.episode_returns[0] for e in evals]
         print(f"{label} on {len(evals)} {cfg.evaluation.split} tasks of {cfg.distribution}: "

@@ -160,6 +160,16 @@ def test_evaluate_with_no_draws_is_one_line(tmp_path):
                                   "draws, got 0")
 
 
+def test_protocol_draws_never_share_an_episode_seed_and_are_capped():
+    from mtbrl.errors import ConfigError
+    from mtbrl.pipeline.stage2 import TASK_SEED_STRIDE, draw_seeds
+
+    seeds = draw_seeds(39, 200, 5)  # as many as fit below the next task's seeds
+    assert seeds[:3] == [39, 44, 49] and seeds[-1] + 5 == 39 + TASK_SEED_STRIDE
+    with pytest.raises(ConfigError, match=r"^--draws: at most 200 draws of 5 episodes, got 201$"):
+        draw_seeds(39, 201, 5)
+
+
 def _limit_file_size() -> None:
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG
     resource.setrlimit(resource.RLIMIT_FSIZE, (64, 64))

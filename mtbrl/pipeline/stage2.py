@@ -182,6 +182,19 @@ def evaluation_tasks(cfg: ExperimentConfig, protocol: EvalConfig | None = None) 
     return tasks[: ev.max_tasks] if ev.max_tasks else tasks
 
 
+# evaluation task i plays its episodes from seed + TASK_SEED_STRIDE * i on (episode e: + e)
+TASK_SEED_STRIDE = 1000
+
+
+def draw_seeds(seed: int, draws: int, episodes: int) -> list[int]:
+    """The seeds of `draws` repeats of the protocol from `seed`: draw d starts at
+    seed + d * episodes, so that no two draws share an episode's reset seed on any task."""
+    if draws * episodes > TASK_SEED_STRIDE:
+        raise ConfigError(f"--draws: at most {TASK_SEED_STRIDE // episodes} draws of "
+                          f"{episodes} episodes, got {draws}")
+    return [seed + d * episodes for d in range(draws)]
+
+
 @ray.remote(num_cpus=1)
 def _evaluate_remote(policy, distribution, task, horizon, episodes, report_from, seed, env_options):
     set_torch_threads()
@@ -229,7 +242,7 @@ def start_evaluation(policy, cfg: ExperimentConfig, seed: int, cpus: float | Non
         return Evaluation(returns=[
             evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
                                                           horizon=ev.horizon, **env_options),
-                          ev.episodes, ev.report_from, seed + 1000 * i)
+                          ev.episodes, ev.report_from, seed + TASK_SEED_STRIDE * i)
             for i, task in enumerate(tasks)])
     options = {"num_cpus": cpus}
     if placement_group is not None:
@@ -239,7 +252,7 @@ def start_evaluation(policy, cfg: ExperimentConfig, seed: int, cpus: float | Non
     ref = ray.put(policy)
     return Evaluation(refs=[_evaluate_remote.options(**options).remote(
                                ref, cfg.distribution, task, ev.horizon, ev.episodes,
-                               ev.report_from, seed + 1000 * i, env_options)
+                               ev.report_from, seed + TASK_SEED_STRIDE * i, env_options)
                             for i, task in enumerate(tasks)])
 
 

@@ -199,16 +199,16 @@ def _check(metrics: dict, epoch: int, cfg: ExperimentConfig) -> None:
             raise TrainingError(f"NaN in {key} at epoch {epoch} ({cfg.method}); lower the learning "
                                 "rate or check the task batches")
     if metrics.get("accepted_frac") == 0.0:
-        d = cfg.distill  # a transition must pass both thresholds where tasks differ in dynamics
-        which, ensembles = ((f"distill.reward_threshold={d.reward_threshold}", "reward")
-                            if d.next_state_threshold is None else
-                            (f"distill.reward_threshold={d.reward_threshold} with distill."
-                             f"next_state_threshold={d.next_state_threshold}",
-                             "reward and next-state"))
+        d = cfg.distill
+        if d.next_state_threshold is None:
+            which, pronoun, ensembles = f"distill.reward_threshold={d.reward_threshold}", "it", "reward"
+        else:  # tasks differ in dynamics: a transition must pass both thresholds
+            which = (f"distill.reward_threshold={d.reward_threshold} with "
+                     f"distill.next_state_threshold={d.next_state_threshold}")
+            pronoun, ensembles = "them", "reward and next-state"
         raise TrainingError(
             f"empty context after relabelling in epoch {epoch}: {which} accepted no transition "
-            f"of another task; raise {'it' if d.next_state_threshold is None else 'them'} or "
-            f"check the {ensembles} ensembles")
+            f"of another task; raise {pronoun} or check the {ensembles} ensembles")
 
 
 def _train_loop_per_worker(config: dict) -> None:

@@ -14,7 +14,8 @@ state and is never accepted. `--accept ensemble` keeps the ensembles' acceptance
 thresholds; only the values change), `all` accepts every other transition.
 
 The run is the pipeline's own stage 2 (in this process: `run_stage2(in_process=True)`), with the
-full model's relabeller swapped for the oracle, in WORKSPACE/runs/WalkerParam/oracle-ACCEPT-seedN;
+full model's relabeller swapped for the oracle, in WORKSPACE/runs/WalkerParam/oracle-ACCEPT-seedN-DIGEST
+(the DIGEST of the full model's run with the same settings; rerunning resumes it);
 `mtbrl evaluate RUN --draws 10` evaluates it as any run.
 """
 
@@ -147,7 +148,10 @@ def main() -> None:
         print(f"exact states {exact.mean():.3f}; own task's simulated s' vs the data's: "
               f"{np.abs(diag - own)[exact].mean():.2e} (mean abs), max {np.abs(diag - own)[exact].max():.2e}")
         return
-    run_dir = root / "runs" / "WalkerParam" / f"oracle-{args.accept}-seed{args.seed}"
+    from mtbrl.cli import run_dir_for
+
+    full = run_dir_for(root, cfg)  # full-seedN-DIGEST: the same settings, the same folder
+    run_dir = full.with_name(f"oracle-{args.accept}-{full.name.removeprefix('full-')}")
     rows = run_stage2(cfg, root, run_dir, stages, in_process=True)
     final = [r for r in rows if r["task_index"] >= 0]
     last = max(r["epoch"] for r in final)

@@ -8,10 +8,10 @@ transitions. Tasks sorted by parameter. A diagnostic of docs/benchmarks.md (issu
 
 HalfCheetahVel's reward is -|v - g| - 0.05 |a|^2: a transition of task j gives |v - g_j| exactly
 (its own reward and action); the sign of v - g_j is read from the torso's displacement, so the true
-reward of every other task i follows. WalkerParam's truth is simulated: its observation is the
-whole state but the x position, on which the dynamics do not depend, so task i's simulator is set
-to (s, a) of task j's transition and stepped (transitions with a velocity at the observation's
-clip, |v| = 10, are left out). Beside each error stands what keeping task j's own s' or r would
+reward of every other task i follows. WalkerParam's truth is simulated (oracle_relabel.simulate):
+its observation is the whole state but the x position, on which the dynamics do not depend, so
+task i's simulator is set to s of task j's transition and stepped with a (transitions with a
+velocity at the observation's clip, |v| = 10, are left out). Beside each error stands what keeping task j's own s' or r would
 have cost (the dynamics gap): relabelling helps only where its error is below that gap. Other
 distributions print the acceptance only. Last, the time of one stage-2 step's relabelling (every
 task's context through every ensemble) on --threads.
@@ -30,6 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from common import median_time, workspace_algorithm  # noqa: E402
+from oracle_relabel import simulate  # noqa: E402
 
 from mtbrl.envs import make_env  # noqa: E402
 
@@ -46,16 +47,8 @@ def cheetah_velocity(obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
 
 def walker_truth(tasks: list, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(s', r) of every task's simulator from each (s, a) of WalkerParam: (K, M, 17), (K, M)."""
-    nxt, rew = np.zeros((len(tasks), *obs.shape)), np.zeros((len(tasks), len(obs)))
-    n_pos = 8  # qpos[1:]; qvel follows
-    for i, task in enumerate(tasks):
-        env = make_env("WalkerParam", task=task).unwrapped
-        env.reset(seed=0)
-        for m in range(len(obs)):
-            env.set_state(np.concatenate([[0.0], obs[m, :n_pos]]), obs[m, n_pos:].astype(np.float64))
-            o, r, *_ = env.step(action[m])
-            nxt[i, m], rew[i, m] = o, r
-    return nxt, rew
+    parts = [simulate(task, obs.astype(np.float64), action, threads=1) for task in tasks]
+    return np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts])
 
 
 def walker_report(algo, batches, cfg, args, rng) -> None:

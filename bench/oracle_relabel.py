@@ -1,9 +1,9 @@
 """Is WalkerParam's relabelling harmed by the next-state and reward ensembles, or by the method
-at this scale? Stage 2 of the full model with the ensembles' relabelled values replaced by the
-truth: every transition (s, a) of task j stepped in task i's simulator (issue 15).
+at this scale? Stage 2 of the full model (or `no_triplet`) with the ensembles' relabelled values
+replaced by the truth: every transition (s, a) of task j stepped in task i's simulator (issue 15).
 
-    python bench/oracle_relabel.py --root WORKSPACE [--accept ensemble|all] [--seed 0]
-                                   [--preset quickstart] [--set KEY=VALUE ...]
+    python bench/oracle_relabel.py --root WORKSPACE [--accept ensemble|all]
+        [--method full|no_triplet] [--seed 0] [--preset quickstart] [--set KEY=VALUE ...]
 
 WalkerParam's observation is the whole state but the x position, on which the dynamics do not
 depend, so task i's next state and reward of every stored transition of every task j follow
@@ -14,8 +14,9 @@ state and is never accepted. `--accept ensemble` keeps the ensembles' acceptance
 thresholds; only the values change), `all` accepts every other transition.
 
 The run is the pipeline's own stage 2 (in this process: `run_stage2(in_process=True)`), with the
-full model's relabeller swapped for the oracle, in WORKSPACE/runs/WalkerParam/oracle-ACCEPT-seedN-DIGEST
-(the DIGEST of the full model's run with the same settings; rerunning resumes it);
+method's relabeller swapped for the oracle, in the folder
+WORKSPACE/runs/WalkerParam/oracle-ACCEPT-METHOD-seedN-DIGEST (after "oracle-ACCEPT-", the name of
+the method's own run with the same settings; rerunning resumes it);
 `mtbrl evaluate RUN --draws 10` evaluates it as any run.
 """
 
@@ -112,6 +113,8 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--accept", choices=["ensemble", "all"], default="ensemble")
     parser.add_argument("--seed", type=int, default=0, help="stage-2 seed")
+    parser.add_argument("--method", default="full", choices=["full", "no_triplet"],
+                        help="a relabelling variant (no_triplet: the relabelled contexts alone)")
     parser.add_argument("--check", action="store_true",
                         help="only build the tables and print how far the truth is from the data")
     args = parser.parse_args()
@@ -121,10 +124,11 @@ def main() -> None:
     from mtbrl.pipeline.stages import ensure_stages
     from mtbrl.pipeline.train_job import run_stage2
 
-    cfg = apply_sets(load_preset(args.preset, "WalkerParam", method="full", seed=args.seed), args.set)
+    cfg = apply_sets(load_preset(args.preset, "WalkerParam", method=args.method, seed=args.seed),
+                     args.set)
     root = Path(args.root).absolute()
     stages = ensure_stages(cfg, root, show=False)
-    build = stage2.BUILDERS["full"]
+    build = stage2.BUILDERS[args.method]
     holder = {}
 
     def with_oracle(x):
@@ -136,7 +140,7 @@ def main() -> None:
         holder["algo"] = algo
         return algo
 
-    stage2.BUILDERS["full"] = with_oracle
+    stage2.BUILDERS[args.method] = with_oracle
     if args.check:
         algo = stage2.build_algorithm(cfg, root, stages.data_dir, [s["keys"] for s in stages.teachers],
                                       list(range(len(stages.teachers))))
@@ -150,13 +154,13 @@ def main() -> None:
         return
     from mtbrl.cli import run_dir_for
 
-    full = run_dir_for(root, cfg)  # full-seedN-DIGEST: the same settings, the same folder
-    run_dir = full.with_name(f"oracle-{args.accept}-{full.name.removeprefix('full-')}")
+    own = run_dir_for(root, cfg)  # METHOD-seedN-DIGEST: the same settings, the same folder
+    run_dir = own.with_name(f"oracle-{args.accept}-{own.name}")
     rows = run_stage2(cfg, root, run_dir, stages, in_process=True)
     final = [r for r in rows if r["task_index"] >= 0]
     last = max(r["epoch"] for r in final)
     final = [r for r in final if r["epoch"] == last]
-    print(f"oracle relabelling ({args.accept} acceptance) on WalkerParam: mean test return "
+    print(f"{args.method} with oracle relabelling ({args.accept} acceptance) on WalkerParam: mean test return "
           f"{final[0]['mean_return']:.1f} over {len(final)} test tasks; results in {run_dir}")
 
 

@@ -19,7 +19,6 @@ import argparse
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -32,6 +31,7 @@ from oracle_relabel import ORACLE_FILE  # noqa: E402
 from mtbrl.algos.ensembles import EnsembleTrainer, PredictionEnsemble  # noqa: E402
 from mtbrl.config import EnsembleConfig, load_preset  # noqa: E402
 from mtbrl.data import TaskBatch  # noqa: E402
+from mtbrl.pipeline.collect import collection_dir  # noqa: E402
 
 
 def main() -> None:
@@ -48,8 +48,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    threshold = load_preset("quickstart", "WalkerParam").distill.next_state_threshold
-    data = sorted(Path(args.root, "data").glob("WalkerParam-*"))[-1]
+    cfg = load_preset("quickstart", "WalkerParam")
+    threshold = cfg.distill.next_state_threshold
+    data = collection_dir(args.root, cfg)  # the quickstart's stage-0 folder of this workspace
     batches = [TaskBatch.load(p, "WalkerParam") for p in sorted(data.glob("task_*.parquet"))]
     with np.load(data / ORACLE_FILE) as f:
         truth, exact = f["next"][args.task], f["exact"]
@@ -92,10 +93,9 @@ def main() -> None:
                     if ok.any():
                         other_acc.append(err[ok].mean().item())
                         gap_acc.append((nxt - t).abs().mean(-1)[ok].mean().item())
-            print(f"lr {lr:g} step {step}: own {np.mean(own):.4f}, other tasks {np.mean(other):.4f} "
-                  f"(accepted {np.mean(other_acc):.4f}, {np.mean(accepted):.1%}, their gap "
-                  f"{np.mean(gap_acc):.4f}); "
-                  f"{spent / step * 1e3:.1f} ms/step", flush=True)
+            print(f"lr {lr:g} step {step}: own {np.mean(own):.4f}, other tasks "
+                  f"{np.mean(other):.4f} (accepted {np.mean(other_acc):.4f}, {np.mean(accepted):.1%}, "
+                  f"their gap {np.mean(gap_acc):.4f}); {spent / step * 1e3:.1f} ms/step", flush=True)
 
 
 if __name__ == "__main__":

@@ -41,7 +41,13 @@ ORACLE_FILE = "walker_oracle.npz"
 N_POS, CLIP = 8, 10.0  # observation = qpos[1:] (8), clip(qvel, -10, 10) (9)
 
 
-def simulate(task, obs: np.ndarray, action: np.ndarray, threads: int = 2, chunk: int = 50_000) -> tuple[np.ndarray, np.ndarray]:
+def exact_states(obs: np.ndarray) -> np.ndarray:
+    """Which observations hold the whole state: no velocity at the clip (|v| = 10)."""
+    return (np.abs(obs[..., N_POS:]) < CLIP - 1e-6).all(-1)
+
+
+def simulate(task, obs: np.ndarray, action: np.ndarray, threads: int = 2,
+             chunk: int = 50_000) -> tuple[np.ndarray, np.ndarray]:
     """Task `task`'s (s', r) of each (s, a): (M, 17), (M,), by mujoco.rollout over the frame skip."""
     env = make_env("WalkerParam", task=task).unwrapped
     env.reset(seed=0)
@@ -52,11 +58,13 @@ def simulate(task, obs: np.ndarray, action: np.ndarray, threads: int = 2, chunk:
     state[:, 1 + model.nq:] = obs[:, N_POS:]
     control = np.repeat(action[:, None, :].astype(np.float64), skip, axis=1)
     datas = [mujoco.MjData(model) for _ in range(threads)]
-    final = np.concatenate([rollout.rollout(model, datas, state[n:n + chunk], control[n:n + chunk])[0][:, -1]
+    final = np.concatenate([rollout.rollout(model, datas, state[n:n + chunk],
+                                            control[n:n + chunk])[0][:, -1]
                             for n in range(0, m, chunk)])
     qpos, qvel = final[:, 1:1 + model.nq], final[:, 1 + model.nq:]
     nxt = np.concatenate([qpos[:, 1:], np.clip(qvel, -CLIP, CLIP)], axis=1)
-    reward = qpos[:, 0] / dt + 1.0 - env._ctrl_cost_weight * np.square(action.astype(np.float64)).sum(-1)
+    ctrl_cost = env._ctrl_cost_weight * np.square(action.astype(np.float64)).sum(-1)
+    reward = qpos[:, 0] / dt + 1.0 - ctrl_cost
     return nxt, reward
 
 
@@ -68,7 +76,7 @@ def oracle_tables(batches, path: Path) -> dict[str, np.ndarray]:
     obs = np.concatenate([b.obs.numpy() for b in batches]).astype(np.float64)
     act = np.concatenate([b.action.numpy() for b in batches])
     tasks = [b.metadata["task"] for b in batches]
-    exact = (np.abs(obs[:, N_POS:]) < CLIP - 1e-6).all(-1)
+    exact = exact_states(obs)
     tables = {"next": np.zeros((len(tasks), *obs.shape), np.float32),  # 0 where never accepted
               "reward": np.zeros((len(tasks), len(obs)), np.float32), "exact": exact}
     for i, task in enumerate(tasks):  # only the exact states: the others are never accepted
@@ -137,20 +145,20 @@ def main() -> None:
         if "tables" not in holder:
             holder["tables"] = oracle_tables(batches, Path(stages.data_dir) / ORACLE_FILE)
         algo.relabeller = OracleRelabeller(algo.relabeller, batches, holder["tables"], args.accept)
-        holder["algo"] = algo
         return algo
 
     stage2.BUILDERS[args.method] = with_oracle
     if args.check:
-        algo = stage2.build_algorithm(cfg, root, stages.data_dir, [s["keys"] for s in stages.teachers],
-                                      list(range(len(stages.teachers))))
+        keys = [s["keys"] for s in stages.teachers]
+        algo = stage2.build_algorithm(cfg, root, stages.data_dir, keys, list(range(len(keys))))
         t, b = holder["tables"], algo.batches.batches
         own = np.concatenate([x.next_obs.numpy() for x in b])
         sizes = np.cumsum([0] + [len(x) for x in b])
         diag = np.concatenate([t["next"][i, sizes[i]:sizes[i + 1]] for i in range(len(b))])
         exact = t["exact"]
+        error = np.abs(diag - own)[exact]
         print(f"exact states {exact.mean():.3f}; own task's simulated s' vs the data's: "
-              f"{np.abs(diag - own)[exact].mean():.2e} (mean abs), max {np.abs(diag - own)[exact].max():.2e}")
+              f"{error.mean():.2e} (mean abs), max {error.max():.2e}")
         return
     from mtbrl.cli import run_dir_for
 
@@ -160,8 +168,8 @@ def main() -> None:
     final = [r for r in rows if r["task_index"] >= 0]
     last = max(r["epoch"] for r in final)
     final = [r for r in final if r["epoch"] == last]
-    print(f"{args.method} with oracle relabelling ({args.accept} acceptance) on WalkerParam: mean test return "
-          f"{final[0]['mean_return']:.1f} over {len(final)} test tasks; results in {run_dir}")
+    print(f"{args.method} with oracle relabelling ({args.accept} acceptance) on WalkerParam: "
+          f"mean test return {final[0]['mean_return']:.1f} over {len(final)} test tasks; results in {run_dir}")
 
 
 if __name__ == "__main__":

@@ -11,10 +11,10 @@ HalfCheetahVel's reward is -|v - g| - 0.05 |a|^2: a transition of task j gives |
 reward of every other task i follows. WalkerParam's truth is simulated (oracle_relabel.simulate):
 its observation is the whole state but the x position, on which the dynamics do not depend, so
 task i's simulator is set to s of task j's transition and stepped with a (transitions with a
-velocity at the observation's clip, |v| = 10, are left out). Beside each error stands what keeping task j's own s' or r would
-have cost (the dynamics gap): relabelling helps only where its error is below that gap. Other
-distributions print the acceptance only. Last, the time of one stage-2 step's relabelling (every
-task's context through every ensemble) on --threads.
+velocity at the observation's clip, |v| = 10, are left out). Beside each error stands what
+keeping task j's own s' or r would have cost (the dynamics gap): relabelling helps only where its
+error is below that gap. Other distributions print the acceptance only. Last, the time of one
+stage-2 step's relabelling (every task's context through every ensemble) on --threads.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from common import median_time, workspace_algorithm  # noqa: E402
-from oracle_relabel import simulate  # noqa: E402
+from oracle_relabel import exact_states, simulate  # noqa: E402
 
 from mtbrl.envs import make_env  # noqa: E402
 
@@ -55,12 +55,11 @@ def walker_report(algo, batches, cfg, args, rng) -> None:
     """Relabelling error against the simulated truth, beside the gap of keeping j's own values."""
     tasks = [b.metadata["task"] for b in batches]
     k = len(batches)
-    stats = {name: np.full((k, k), np.nan) for name in
-             ("accepted", "ns_err", "ns_err_acc", "ns_gap", "ns_gap_acc", "r_err", "r_err_acc", "r_gap")}
+    names = ("accepted", "ns_err", "ns_err_acc", "ns_gap", "ns_gap_acc", "r_err", "r_err_acc", "r_gap")
+    stats = {name: np.full((k, k), np.nan) for name in names}
     for j, b in enumerate(batches):
         idx = torch.as_tensor(rng.choice(len(b), min(args.transitions, len(b)), replace=False))
-        keep = (b.obs[idx, 8:].abs() < 9.999).all(-1)
-        idx = idx[keep]
+        idx = idx[exact_states(b.obs[idx].numpy())]
         obs, act, nxt, rew = b.obs[idx], b.action[idx], b.next_obs[idx], b.reward[idx, 0]
         reward, new_next, ok = algo.relabeller(obs, act, nxt, cfg.distill.reward_threshold,
                                                cfg.distill.next_state_threshold)
@@ -90,12 +89,13 @@ def walker_report(algo, batches, cfg, args, rng) -> None:
         print(table(title, stats[name], params, order))
     off = ~np.eye(k, dtype=bool)
     mean = {name: np.nanmean(value[off]) for name, value in stats.items()}
-    print(f"own task (diagonal): s' error {np.diag(stats['ns_err']).mean():.4f}, simulator vs "
-          f"the data's s' {np.diag(stats['ns_gap']).mean():.4f}, r error {np.diag(stats['r_err']).mean():.4f}")
+    diag = {name: np.diag(stats[name]).mean() for name in ("ns_err", "ns_gap", "r_err")}
+    print(f"own task (diagonal): s' error {diag['ns_err']:.4f}, simulator vs the data's s' "
+          f"{diag['ns_gap']:.4f}, r error {diag['r_err']:.4f}")
     print(f"summary, other tasks: accepted {mean['accepted']:.3f}; s' error {mean['ns_err']:.4f} "
           f"(accepted {mean['ns_err_acc']:.4f}) vs gap {mean['ns_gap']:.4f} (accepted "
-          f"{mean['ns_gap_acc']:.4f}); r error {mean['r_err']:.4f} (accepted {mean['r_err_acc']:.4f}) "
-          f"vs gap {mean['r_gap']:.4f}")
+          f"{mean['ns_gap_acc']:.4f}); r error {mean['r_err']:.4f} (accepted "
+          f"{mean['r_err_acc']:.4f}) vs gap {mean['r_gap']:.4f}")
 
 
 def table(title: str, values: np.ndarray, params: np.ndarray, order: np.ndarray) -> str:

@@ -3,8 +3,9 @@
 # (docs/benchmarks.md, "Every distribution end to end"). Here the SACs run 200K steps and the
 # whole buffer is the data: Table 9's 200K interactions per task (the official SAC ran 600K and
 # kept the first 200K). The rest is the quickstart preset (30K BCQ steps, 4,000 stage-2 steps).
-# About 50 min of stage 0 on 2 AVX2 EPYC cores (two Ray tasks of 5 batched SACs), then stage 1
-# and the three trials as in `make quickstart`.
+# Measured on 2 AVX2 EPYC cores, 2026-12-21: 108.8 min in all; stage 0 57 min (two Ray tasks
+# of 5 batched SACs), stage 1 16.9, then the three trials as in `make quickstart`
+# (docs/benchmarks.md, "AntDir with Table 9's data size").
 experiment: quickstart_antdir_200k
 description: AntDir end to end on the quickstart preset with 200K SAC steps, all kept (Table 9)
 distributions: [AntDir]

@@ -73,6 +73,8 @@ class CollectConfig:
     # tasks trained together as one batched SAC inside one Ray task (1: a Ray task per task)
     tasks_per_worker: int = 1
     num_gpus: float = 0.0  # per Ray task; where the work runs, not what it makes: not in the data key
+    # steps between checkpoints of a Ray task's SACs (0: none); not in the data key either
+    checkpoint_every: int = 10_000
     sac: SACConfig = field(default_factory=SACConfig)
 
 

@@ -71,6 +71,7 @@ RANGES: dict[str, Range] = {
     # null (None) means "as the full protocol"; a value must be a count
     "intermediate_episodes": COUNT, "intermediate_report_from": COUNT,
     "intermediate_max_tasks": COUNT,
+    "collect.checkpoint_every": NON_NEGATIVE_INT,  # 0: stage 0 saves no checkpoint
 }
 
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from mtbrl.data import Transitions
+from mtbrl.envs.state import env_state, restore_env_state
 
 
 class ReplayBuffer:
@@ -34,6 +35,15 @@ class ReplayBuffer:
             self.columns[name][self.size] = value
         self.size += 1
 
+    def extend(self, rows: dict[str, np.ndarray]) -> None:
+        """Append rows given column by column (what `arrays(hi, start=lo)` returned)."""
+        n = len(rows["reward"])
+        if self.size + n > self.capacity:
+            raise IndexError(f"replay buffer is full ({self.capacity} transitions)")
+        for name, values in self.columns.items():
+            values[self.size:self.size + n] = rows[name]
+        self.size += n
+
     def sample(self, n: int, generator: torch.Generator | None = None) -> Transitions:
         """n rows drawn uniformly, as CPU tensors (an agent moves them to its device)."""
         index = torch.randint(self.size, (n,), generator=generator, device="cpu").numpy()
@@ -43,10 +53,11 @@ class ReplayBuffer:
                            torch.from_numpy(c["next_obs"][index]),
                            torch.from_numpy(c["terminal"][index, None].astype(np.float32)))
 
-    def arrays(self, n: int | None = None) -> dict[str, np.ndarray]:
-        """The first n rows (all by default) of every column, as the task batch schema wants."""
+    def arrays(self, n: int | None = None, start: int = 0) -> dict[str, np.ndarray]:
+        """Rows start..n-1 (by default the first n, all by default) of every column, as the task
+        batch schema wants."""
         n = self.size if n is None else min(n, self.size)
-        return {name: values[:n].copy() for name, values in self.columns.items()}
+        return {name: values[start:n].copy() for name, values in self.columns.items()}
 
 
 @dataclass
@@ -79,7 +90,9 @@ def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
             task_indices: list[int] | None = None,
             on_episode: Callable[[int, EpisodeLog], None] | None = None,
             on_step: Callable[[int], None] | None = None,
-            generator: torch.Generator | None = None, warmup_steps: int = 0) -> list[EpisodeLog]:
+            generator: torch.Generator | None = None, warmup_steps: int = 0,
+            checkpoint_every: int = 0, on_checkpoint: Callable[[dict], None] | None = None,
+            resume: dict | None = None) -> list[EpisodeLog]:
     """Interact for `steps` steps in each of the M envs, storing every transition in its own
     buffer and updating the M-member `agent` from them (member m learns from buffer m only).
 
@@ -88,18 +101,34 @@ def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
     No update before buffer 0 holds `warmup_steps` transitions (rlkit's
     min_num_steps_before_training, which transfer sets) and a mini-batch's worth.
     `on_episode(m, log)` after every finished episode, `on_step(t)` after each step t = 1..steps.
+
+    Every `checkpoint_every` steps (0: never) `on_checkpoint(loop_state)` gets the loop's own
+    state: the step, the current observations and episodes, the logs, every env's state and the
+    mini-batch generator. With the agent's, the buffers' and the global generators' state saved
+    beside it, `run_sac(..., resume=loop_state)` on an agent, buffers and generators restored
+    from them and envs made as before goes on exactly as the uninterrupted run would have.
     """
     m_envs = len(envs)
     task_indices = task_indices or list(range(m_envs))
-    logs = [EpisodeLog() for _ in envs]
-    obs = []
-    for env, seed in zip(envs, seeds):
-        env.action_space.seed(seed)
-        obs.append(env.reset(seed=seed)[0])
-    episode, t_ep, ep_return = [0] * m_envs, [0] * m_envs, [0.0] * m_envs
-    sums: list[dict] = [{} for _ in envs]
+    if resume is None:
+        first = 0
+        logs = [EpisodeLog() for _ in envs]
+        obs = []
+        for env, seed in zip(envs, seeds):
+            env.action_space.seed(seed)
+            obs.append(env.reset(seed=seed)[0])
+        episode, t_ep, ep_return = [0] * m_envs, [0] * m_envs, [0.0] * m_envs
+        sums: list[dict] = [{} for _ in envs]
+    else:
+        first, obs = resume["t"], [np.array(o) for o in resume["obs"]]
+        episode, t_ep, ep_return = list(resume["episode"]), list(resume["t_ep"]), list(resume["ep_return"])
+        sums, logs = [dict(x) for x in resume["sums"]], [EpisodeLog(**log) for log in resume["logs"]]
+        for env, state in zip(envs, resume["envs"], strict=True):
+            restore_env_state(env, state)
+        if generator is not None:
+            generator.set_state(resume["generator"])
     second = agent.cfg.separate_critic_batches
-    for t in range(steps):
+    for t in range(first, steps):
         actions = ([env.action_space.sample() for env in envs] if t < random_steps
                    else agent.act(np.stack(obs)))
         for m, env in enumerate(envs):
@@ -129,6 +158,13 @@ def run_sac(envs: list[gym.Env], agent, buffers: list[ReplayBuffer], steps: int,
                 agent.update(_stacked_sample(buffers, batch_size, generator), batch2)
         if on_step is not None:
             on_step(t + 1)
+        if on_checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0 \
+                and t + 1 < steps:
+            on_checkpoint({
+                "t": t + 1, "obs": [np.array(o) for o in obs], "episode": list(episode),
+                "t_ep": list(t_ep), "ep_return": list(ep_return), "sums": [dict(x) for x in sums],
+                "logs": [asdict(log) for log in logs], "envs": [env_state(env) for env in envs],
+                "generator": None if generator is None else generator.get_state()})
     return logs
 
 

@@ -2,12 +2,16 @@
 
 A rerun skips every task whose file is complete and valid and redoes the missing or broken ones;
 each file is renamed into place only when its task finished, so a killed run loses only the
-tasks in flight.
+steps of the tasks in flight since their last checkpoint (below).
 
 With `collect.tasks_per_worker` > 1 the tasks are trained in fixed groups (0..n-1, n..2n-1, ...)
 as one batched SAC, whose result for a task depends on the whole group. So a file is valid only
 if it was made in its own group, and a missing or broken file is made again by rerunning its
 whole group: one content per folder and file name, however the run was interrupted.
+
+Inside a Ray task the group is checkpointed every `collect.checkpoint_every` steps
+(`collect_state.py`): a stopped run goes on from the last checkpoint and ends with the files an
+uninterrupted run makes, bit for bit.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from mtbrl.data import read_metadata, write_task_batch
 from mtbrl.data.io import task_batch_problem
 from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
 from mtbrl.errors import ArtifactError
+from mtbrl.pipeline.collect_state import GroupCheckpoint, group_dir
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
                                     task_device)
@@ -41,7 +46,9 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
                   device: torch.device | str = "cpu") -> list[dict]:
     """Run SAC on each task (as one batched agent when several, on `device`); keep the first
     `cfg.interactions` transitions of each task's buffer and write one file per task.
-    Actions are stored as the learners see them, normalised to [-1, 1] (metadata `actions`)."""
+    Actions are stored as the learners see them, normalised to [-1, 1] (metadata `actions`).
+    With `cfg.checkpoint_every` the group is checkpointed beside the files and resumed from
+    there (`collect_state.py`)."""
     start = time.time()
     seed_everything(seeds[0])
     spec = get_distribution(distribution)
@@ -50,15 +57,28 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
     agent = SAC(spec.obs_dim, spec.act_dim, spec.max_action, cfg.sac, members=members, device=device)
     buffers = [ReplayBuffer(cfg.sac_steps, spec.obs_dim, spec.act_dim) for _ in tasks]
     generator = torch.Generator().manual_seed(seeds[0])
+    checkpoint = GroupCheckpoint(group_dir(Path(out_paths[0]).parent, task_indices), {
+        "distribution": distribution, "tasks": tasks, "task_indices": task_indices, "seeds": seeds,
+        "collect": collector_settings(cfg), "env": to_dict(env_cfg), "split": split})
+    restored = checkpoint.restore(agent, buffers) if cfg.checkpoint_every else None
+    spent = restored["elapsed_s"] if restored else 0.0
+    if restored and report is not None:
+        report(checkpoint.rows * members, f"tasks {task_indices}: resumed at step {checkpoint.rows}",
+               force=True)
 
     def on_episode(m, log):
         if report is not None:
             report(buffers[m].size * members, f"task {task_indices[m]}: {log.returns[-1]:.0f}")
 
+    def on_checkpoint(loop):
+        checkpoint.save(agent, buffers, loop, spent + time.time() - start)
+
     logs = run_sac(envs, agent, buffers, cfg.sac_steps, cfg.random_steps, cfg.updates_per_step,
                    cfg.sac.batch_size, seeds=seeds, task_indices=task_indices,
-                   on_episode=on_episode, generator=generator)
-    wall = (time.time() - start) / members
+                   on_episode=on_episode, generator=generator,
+                   checkpoint_every=cfg.checkpoint_every, on_checkpoint=on_checkpoint,
+                   resume=restored["loop"] if restored else None)
+    wall = (spent + time.time() - start) / members
     metas = []
     for m, (i, task, log, path) in enumerate(zip(task_indices, tasks, logs, out_paths)):
         def policy(o, m=m):
@@ -77,6 +97,7 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
             "final_return": final, "wall_s": wall,
         }
         metas.append(write_task_batch(path, buffers[m].arrays(cfg.interactions), meta))
+    checkpoint.clear()
     if report is not None:
         report(cfg.sac_steps * members, f"tasks {task_indices}: done", force=True)
     return metas
@@ -94,10 +115,15 @@ def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, bo
                                   "n_transitions")} for meta in metas]
 
 
+# `collect` settings that say where or how safely the work runs, not what it makes: out of the
+# folder's key and the files' metadata.
+NOT_CONTENT = ("num_gpus", "checkpoint_every")
+
+
 def collector_settings(cfg: CollectConfig) -> dict:
     """The collector settings that decide what a collection makes (the folder's key, each file's
-    metadata): all of `collect` but num_gpus, which says only where the work runs."""
-    return {k: v for k, v in to_dict(cfg).items() if k != "num_gpus"}
+    metadata): all of `collect` but `NOT_CONTENT`."""
+    return {k: v for k, v in to_dict(cfg).items() if k not in NOT_CONTENT}
 
 
 def task_seed(data_seed: int, task_index: int) -> int:
@@ -137,7 +163,7 @@ def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
     collector = meta.get("collector")
     if collector is None or meta.get("source"):  # imported (Minari) on purpose: task checked
         return None
-    made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with", "num_gpus")}
+    made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with", *NOT_CONTENT)}
     if made != collector_settings(cfg.collect) or meta.get("seed") != task_seed(cfg.data_seed, index):
         return f"{path}: collected with other settings or another seed than this folder's"
     if list(collector.get("batched_with") or [index]) != group:

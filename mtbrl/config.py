@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import yaml
 
-from mtbrl.configio import (LATER, _set_dotted, from_dict, key_dict, read_yaml,  # noqa: F401
+from mtbrl.configio import (LATER, NOT_KEY, _set_dotted, from_dict, key_dict, read_yaml,  # noqa: F401
                             stable_hash, to_dict, yaml_error)
 from mtbrl.errors import ConfigError
 from mtbrl.methods import DISTILL_METHODS, METHODS  # noqa: F401  (re-exported)
@@ -73,8 +73,8 @@ class CollectConfig:
     # tasks trained together as one batched SAC inside one Ray task (1: a Ray task per task)
     tasks_per_worker: int = 1
     num_gpus: float = 0.0  # per Ray task; where the work runs, not what it makes: not in the data key
-    # steps between checkpoints of a Ray task's SACs (0: none); not in the data key either
-    checkpoint_every: int = 10_000
+    # steps between checkpoints of a Ray task's SACs (0: none); in no key (what it makes is the same)
+    checkpoint_every: int = field(default=10_000, metadata=NOT_KEY)
     sac: SACConfig = field(default_factory=SACConfig)
 
 

@@ -35,13 +35,18 @@ def to_dict(obj: Any) -> Any:
 # A field's metadata marking a setting added after artifacts and trials were keyed: `key_dict`
 # leaves it out while it holds its default, so what was made before it still matches.
 LATER = {"later": True}
+# A field's metadata marking a setting that says how often the work saves itself, never what it
+# makes: `key_dict` always leaves it out, whatever its value.
+NOT_KEY = {"not_key": True}
 
 
 def key_dict(obj: Any) -> Any:
-    """`to_dict` for cache keys and trial hashes: a LATER field at its default is left out."""
+    """`to_dict` for cache keys and trial hashes: a LATER field at its default and every NOT_KEY
+    field are left out."""
     if is_dataclass(obj):
         return {f.name: key_dict(getattr(obj, f.name)) for f in fields(obj)
-                if not (f.metadata.get("later") and getattr(obj, f.name) == f.default)}
+                if not (f.metadata.get("not_key")
+                        or (f.metadata.get("later") and getattr(obj, f.name) == f.default))}
     if isinstance(obj, (tuple, list)):
         return [key_dict(v) for v in obj]
     return obj

@@ -3,6 +3,7 @@ collection that resumes to the files of an uninterrupted one."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -46,36 +47,72 @@ def test_env_state_restores_mid_episode_bit_for_bit(name):
     assert np.array_equal(reset_obs, reset_other)
 
 
-def _tiny_sac(members=2):
+def _group(members=2):
+    envs = [make_env("UmazeGoal-M", task=t) for t in task_set("UmazeGoal-M", "train")[:members]]
     cfg = SACConfig(policy_hidden=(8,), q_hidden=(8,), batch_size=4)
-    return SAC(3, 2, 1.0, cfg, members=members)
+    agent = SAC(envs[0].observation_space.shape[0], envs[0].action_space.shape[0], 1.0, cfg,
+                members=members)
+    buffers = [ReplayBuffer(40, envs[0].observation_space.shape[0], envs[0].action_space.shape[0])
+               for _ in envs]
+    return envs, agent, buffers
 
 
-def test_group_checkpoint_round_trip_and_foreign_key(tmp_path):
+def test_group_checkpoint_round_trip_and_unusable_ones(tmp_path):
+    """Two saves of a group of 2 (the second writes only rows 10..19) restore the buffers and the
+    agent exactly; a checkpoint of another key, or an unreadable one, is ignored: None, the
+    agent and buffers untouched, the folder removed."""
+    from mtbrl.algos.online import run_sac
     from mtbrl.pipeline.collect_state import GroupCheckpoint
 
-    agent, buffers = _tiny_sac(), [ReplayBuffer(50, 3, 2) for _ in range(2)]
-    checkpoint = GroupCheckpoint(tmp_path / "g", {"k": 1})
-    for step in range(30):
-        for m, b in enumerate(buffers):
-            b.add(task_index=m, episode=0, step=step, obs=np.full(3, step + m), action=np.zeros(2),
-                  reward=float(step * (m + 1)), next_obs=np.zeros(3), terminal=False, truncated=False)
-        if step in (9, 29):  # two saves: the second writes rows 10..29 only
-            checkpoint.save(agent, buffers, {"t": step + 1}, elapsed_s=float(step))
-    assert sorted(p.name for p in (tmp_path / "g").glob("rows_*")) == [
-        "rows_000000000-000000010.npz", "rows_000000010-000000030.npz"]
+    envs, agent, buffers = _group()
+    checkpoint = GroupCheckpoint(tmp_path / ".partial" / "g", {"k": 1})
+    saved_agent = {}
 
-    fresh, restored_buffers = _tiny_sac(), [ReplayBuffer(50, 3, 2) for _ in range(2)]
-    got = GroupCheckpoint(tmp_path / "g", {"k": 1}).restore(fresh, restored_buffers)
-    assert got == {"loop": {"t": 30}, "elapsed_s": 29.0}
+    def save(loop):
+        if loop["t"] <= 20:
+            checkpoint.save(agent, buffers, loop, elapsed_s=7.0)
+            saved_agent.update(copy.deepcopy(agent.state_dict()))
+
+    run_sac(envs, agent, buffers, 30, 5, 1, 4, seeds=[1, 2], checkpoint_every=10, on_checkpoint=save)
+    assert sorted(p.name for p in checkpoint.folder.glob("rows_*")) == [
+        "rows_000000000-000000010.npz", "rows_000000010-000000020.npz"]
+
+    envs2, fresh, restored_buffers = _group()
+    got = GroupCheckpoint(checkpoint.folder, {"k": 1}).restore(fresh, restored_buffers, envs2)
+    assert got["loop"]["t"] == 20 and got["elapsed_s"] == 7.0
     for a, b in zip(buffers, restored_buffers):
-        assert b.size == 30 and all(np.array_equal(a.arrays()[c], b.arrays()[c]) for c in a.columns)
-    for a, b in zip(agent.policy.parameters(), fresh.policy.parameters()):
+        assert b.size == 20 and all(np.array_equal(a.arrays(20)[c], b.arrays()[c]) for c in a.columns)
+    assert fresh.steps == saved_agent["steps"] > 0
+    for a, b in zip(fresh.critic.state_dict().values(), saved_agent["critic"].values()):
         assert torch.equal(a, b)
 
-    other = [ReplayBuffer(50, 3, 2) for _ in range(2)]
-    assert GroupCheckpoint(tmp_path / "g", {"k": 2}).restore(_tiny_sac(), other) is None
-    assert all(b.size == 0 for b in other) and not (tmp_path / "g").exists()
+    envs3, other, other_buffers = _group()
+    untouched = [p.clone() for p in other.policy.parameters()]
+    assert GroupCheckpoint(checkpoint.folder, {"k": 2}).restore(other, other_buffers, envs3) is None
+    assert all(b.size == 0 for b in other_buffers) and not checkpoint.folder.exists()
+    assert not checkpoint.folder.parent.exists()  # `.partial` goes with its last group
+    assert all(torch.equal(a, b) for a, b in zip(untouched, other.policy.parameters()))
+
+    checkpoint.folder.mkdir(parents=True)
+    (checkpoint.folder / "state.pt").write_bytes(b"not a checkpoint")
+    assert GroupCheckpoint(checkpoint.folder, {"k": 1}).restore(other, other_buffers, envs3) is None
+    assert not checkpoint.folder.exists()
+
+
+def test_the_setting_is_in_no_key():
+    """`collect.checkpoint_every` says how often stage 0 saves itself, not what it makes: the
+    quickstart preset's collect section hashes as before the setting existed (5397784), and
+    another value moves no stage-2 key and no collection folder."""
+    from mtbrl.config import load_preset
+    from mtbrl.pipeline.collect import collection_dir
+    from mtbrl.pipeline.results import STAGE2_SECTIONS
+
+    cfg = load_preset("quickstart", "HalfCheetahVel")
+    assert cfg.section_hash("collect") == "8e6080606a861283"
+    other = cfg.replace({"collect.checkpoint_every": 123})
+    assert other.collect.checkpoint_every == 123
+    assert other.section_hash(*STAGE2_SECTIONS) == cfg.section_hash(*STAGE2_SECTIONS)
+    assert collection_dir("/w", other) == collection_dir("/w", cfg)
 
 
 def test_stopped_collection_resumes_to_the_files_of_an_uninterrupted_one(tiny_data, tiny_cfg,
@@ -129,3 +166,22 @@ def test_stopped_collection_resumes_to_the_files_of_an_uninterrupted_one(tiny_da
     for key in ("episode_returns", "final_return", "sac_return_curve", "episode_info_means"):
         assert made[key] == reference[key], key
     read_task_batch(task_file(tmp_path, 1), "HalfCheetahVel", verify_hash=True)
+
+
+def test_a_finished_groups_leftover_checkpoint_is_removed(tiny_data, tiny_cfg, tmp_path):
+    """A stop between a group's files and the removal of its checkpoint leaves the folder; the
+    next collection finds the files valid, reuses them and removes it."""
+    import shutil
+
+    from mtbrl.pipeline.collect import run_collection
+    from mtbrl.pipeline.collect_state import group_dir
+
+    src, _ = tiny_data
+    out = tmp_path / "data"
+    shutil.copytree(src, out)
+    leftover = group_dir(out, [1])
+    leftover.mkdir(parents=True)
+    (leftover / "rows_000000000-000000150.npz").write_bytes(b"rows")
+    summaries = run_collection(tiny_cfg, out, show=False)
+    assert all(s.get("skipped") for s in summaries)
+    assert not (out / ".partial").exists()

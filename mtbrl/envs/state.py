@@ -38,18 +38,30 @@ def env_state(env: gymnasium.Env) -> dict:
     }
 
 
+def checked_mjdata(env: gymnasium.Env, state: dict) -> mujoco.MjData:
+    """The MuJoCo data of `state`, or ValueError where `state` cannot be `env`'s (another
+    wrapper chain or model, or data this mujoco cannot read)."""
+    layers = _layers(env)
+    if len(layers) != len(state["counters"]):
+        raise ValueError(f"env state has {len(state['counters'])} wrapper layers, this env {len(layers)}")
+    try:
+        saved = pickle.loads(state["mjdata"])
+    except Exception as exc:  # noqa: BLE001 - any unreadable data is the same problem
+        raise ValueError(f"env state's MuJoCo data is unreadable ({exc.__class__.__name__}: {exc})") from None
+    data = env.unwrapped.data
+    if saved.qpos.shape != data.qpos.shape or saved.qvel.shape != data.qvel.shape:
+        raise ValueError("env state is of another model (qpos or qvel size differs)")
+    return saved
+
+
 def restore_env_state(env: gymnasium.Env, state: dict) -> None:
     """Put `env_state`'s result back into `env` (made with the same `make_env` arguments). The
     env is reset first, so that wrappers which check the first reset and step (gymnasium's
     env checker) see the order they expect; the reset's effects are then overwritten."""
+    saved = checked_mjdata(env, state)
     env.reset()
     base = env.unwrapped
     layers = _layers(env)
-    if len(layers) != len(state["counters"]):
-        raise ValueError(f"env state has {len(state['counters'])} wrapper layers, this env {len(layers)}")
-    saved = pickle.loads(state["mjdata"])
-    if saved.qpos.shape != base.data.qpos.shape or saved.qvel.shape != base.data.qvel.shape:
-        raise ValueError("env state is of another model (qpos or qvel size differs)")
     mujoco.mj_copyData(base.data, base.model, saved)
     for layer, counters in zip(layers, state["counters"]):
         for key, value in counters.items():

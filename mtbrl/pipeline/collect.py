@@ -29,8 +29,8 @@ from mtbrl.config import CollectConfig, EnvConfig, ExperimentConfig, stable_hash
 from mtbrl.data import read_metadata, write_task_batch
 from mtbrl.data.io import task_batch_problem
 from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
-from mtbrl.errors import ArtifactError
-from mtbrl.pipeline.collect_state import GroupCheckpoint, group_dir
+from mtbrl.errors import ArtifactError, StorageError
+from mtbrl.pipeline.collect_state import GroupCheckpoint, group_dir, remove_group_dir
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
                                     task_device)
@@ -59,8 +59,9 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
     generator = torch.Generator().manual_seed(seeds[0])
     checkpoint = GroupCheckpoint(group_dir(Path(out_paths[0]).parent, task_indices), {
         "distribution": distribution, "tasks": tasks, "task_indices": task_indices, "seeds": seeds,
-        "collect": collector_settings(cfg), "env": to_dict(env_cfg), "split": split})
-    restored = checkpoint.restore(agent, buffers) if cfg.checkpoint_every else None
+        "collect": collector_settings(cfg), "env": to_dict(env_cfg), "split": split,
+        "device": torch.device(device).type, "threads": torch.get_num_threads()})
+    restored = checkpoint.restore(agent, buffers, envs) if cfg.checkpoint_every else None
     spent = restored["elapsed_s"] if restored else 0.0
     if restored and report is not None:
         report(checkpoint.rows * members, f"tasks {task_indices}: resumed at step {checkpoint.rows}",
@@ -71,7 +72,10 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
             report(buffers[m].size * members, f"task {task_indices[m]}: {log.returns[-1]:.0f}")
 
     def on_checkpoint(loop):
-        checkpoint.save(agent, buffers, loop, spent + time.time() - start)
+        try:
+            checkpoint.save(agent, buffers, loop, spent + time.time() - start)
+        except StorageError as exc:  # a full disk costs the checkpoint, not the collection
+            print(f"{exc}; tasks {task_indices} go on without this checkpoint", flush=True)
 
     logs = run_sac(envs, agent, buffers, cfg.sac_steps, cfg.random_steps, cfg.updates_per_step,
                    cfg.sac.batch_size, seeds=seeds, task_indices=task_indices,
@@ -189,6 +193,7 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
             replaced += [f"replacing {p}{again}" for i, p in found.items()
                          if p and task_file(out_dir, i).exists()]
             continue
+        remove_group_dir(group_dir(out_dir, group))  # left by a stop after its files were written
         for i in group:
             meta = read_metadata(task_file(out_dir, i))
             summaries[i] = {"task_index": i, "final_return": meta.get("final_return"),

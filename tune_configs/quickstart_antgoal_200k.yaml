@@ -4,7 +4,8 @@
 # ("AntDir with Table 9's data size"), so this runs AntGoal the same way. Table 9 gives AntGoal
 # 300K interactions per task (the official SAC ran 600K steps); 200K is what fits a 3-hour
 # session here with stage 2 after it. The rest is the quickstart preset (30K BCQ steps, 4,000
-# stage-2 steps).
+# stage-2 steps). Measured on the 2-core EPYC, 2026-12-22: 85.1 min for the command (stage 0
+# 42.5, stage 1 about 14, stage 2 29; docs/benchmarks.md, "AntGoal with 200K SAC steps").
 experiment: quickstart_antgoal_200k
 description: AntGoal end to end on the quickstart preset with 200K SAC steps, all kept
 distributions: [AntGoal]

@@ -3,6 +3,7 @@ workspace set-up and teacher targets of the stage-2 diagnostics."""
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import time
 from collections.abc import Callable
@@ -61,6 +62,18 @@ def count_flops(fn: Callable[[], object]) -> int:
     with FlopCounterMode(display=False) as counter:
         fn()
     return counter.get_total_flops()
+
+
+def workspace_parser(doc: str) -> argparse.ArgumentParser:
+    """The arguments every script reading a workspace's stages 0-1 takes: --root, --preset,
+    --distribution, --data-seed and --set (the data and teachers' settings as they were made)."""
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", required=True)
+    p.add_argument("--preset", default="quickstart")
+    p.add_argument("--distribution", default="HalfCheetahVel")
+    p.add_argument("--data-seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    return p
 
 
 def workspace_algorithm(root: str, preset: str, distribution: str, overrides: list[str],

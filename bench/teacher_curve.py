@@ -10,7 +10,6 @@ a line per checkpoint (mean over the group and per task), then the best checkpoi
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -18,8 +17,10 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mtbrl.algos.bcq import BCQ  # noqa: E402
+from common import workspace_parser  # noqa: E402
 from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata  # noqa: E402
@@ -40,17 +41,12 @@ def task_range(text: str) -> list[int]:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--root", required=True)
-    p.add_argument("--preset", default="quickstart")
-    p.add_argument("--distribution", default="HalfCheetahVel")
-    p.add_argument("--data-seed", type=int, default=0)
+    p = workspace_parser(__doc__)
     p.add_argument("--tasks", default="0-4", help="the group, e.g. 0-4 or 0,3,8")
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--eval-every", type=int, default=5000)
     p.add_argument("--episodes", type=int, help="default: teachers.bcq.eval_episodes")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = load_preset(args.preset, args.distribution, data_seed=args.data_seed)

@@ -12,7 +12,6 @@ content keys find them. Task i's other episodes start from seed `--seed` + 100 i
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -20,7 +19,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from common import workspace_parser  # noqa: E402
 from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import read_metadata  # noqa: E402
@@ -32,15 +33,10 @@ from mtbrl.pipeline.teachers import evaluate_bcq, teacher_keys  # noqa: E402
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--root", required=True)
-    p.add_argument("--preset", default="quickstart")
-    p.add_argument("--distribution", default="HalfCheetahVel")
-    p.add_argument("--data-seed", type=int, default=0)
+    p = workspace_parser(__doc__)
     p.add_argument("--tasks", help="e.g. 0,4 (default: every training task)")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=777)
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args()
     if args.episodes < 1:
         p.error("--episodes must be >= 1")

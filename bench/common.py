@@ -64,6 +64,15 @@ def count_flops(fn: Callable[[], object]) -> int:
     return counter.get_total_flops()
 
 
+def task_range(text: str) -> list[int]:
+    """'0-4' -> [0, 1, 2, 3, 4]; '0,3,8' -> [0, 3, 8]."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += range(int(lo), int(hi or lo) + 1)
+    return out
+
+
 def workspace_parser(doc: str) -> argparse.ArgumentParser:
     """The arguments every script reading a workspace's stages 0-1 takes: --root, --preset,
     --distribution, --data-seed and --set (the data and teachers' settings as they were made)."""

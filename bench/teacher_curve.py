@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from mtbrl.algos.bcq import BCQ  # noqa: E402
-from common import workspace_parser  # noqa: E402
+from common import task_range, workspace_parser  # noqa: E402
 from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import MultiTaskBatch, TaskBatch, read_metadata  # noqa: E402
@@ -28,16 +28,7 @@ from mtbrl.envs import get_distribution  # noqa: E402
 from mtbrl.pipeline.collect import collection_dir, task_file, task_seed, train_tasks  # noqa: E402
 from mtbrl.errors import TrainingError  # noqa: E402
 from mtbrl.pipeline.runtime import rng_state, seed_everything, set_rng_state  # noqa: E402
-from mtbrl.pipeline.teachers import evaluate_bcq  # noqa: E402
-
-
-def task_range(text: str) -> list[int]:
-    """'0-4' -> [0, 1, 2, 3, 4]; '0,3,8' -> [0, 3, 8]."""
-    out = []
-    for part in text.split(","):
-        lo, _, hi = part.partition("-")
-        out += range(int(lo), int(hi or lo) + 1)
-    return out
+from mtbrl.pipeline.teachers import evaluate_bcq, own_task_seed  # noqa: E402
 
 
 def main() -> None:
@@ -84,9 +75,9 @@ def main() -> None:
         for j, i in enumerate(members):
             lone = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, bcq_cfg)
             lone.load_state_dict(agent.member_state(j))
+            seed_i = own_task_seed(task_seed(args.data_seed, i))
             returns.append(evaluate_bcq(lone, args.distribution, tasks[i], episodes,
-                                        cfg.evaluation.horizon, task_seed(args.data_seed, i) + 20_000,
-                                        cfg.env))
+                                        cfg.evaluation.horizon, seed_i, cfg.env))
         set_rng_state(saved)
         mean = sum(returns) / len(returns)
         best = mean if best is None else max(best, mean)

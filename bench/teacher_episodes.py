@@ -21,7 +21,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from common import workspace_parser  # noqa: E402
+from common import task_range, workspace_parser  # noqa: E402
 from mtbrl.cli import apply_sets  # noqa: E402
 from mtbrl.config import load_preset  # noqa: E402
 from mtbrl.data import read_metadata  # noqa: E402
@@ -29,12 +29,12 @@ from mtbrl.envs import task_set  # noqa: E402
 from mtbrl.pipeline.artifacts import ArtifactStore  # noqa: E402
 from mtbrl.pipeline.collect import collection_dir, task_file, task_seed  # noqa: E402
 from mtbrl.pipeline.stage2 import load_bcq  # noqa: E402
-from mtbrl.pipeline.teachers import evaluate_bcq, teacher_keys  # noqa: E402
+from mtbrl.pipeline.teachers import evaluate_bcq, own_task_seed, teacher_keys  # noqa: E402
 
 
 def main() -> None:
     p = workspace_parser(__doc__)
-    p.add_argument("--tasks", help="e.g. 0,4 (default: every training task)")
+    p.add_argument("--tasks", help="e.g. 0-4 or 0,4 (default: every training task)")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=777)
     args = p.parse_args()
@@ -45,7 +45,7 @@ def main() -> None:
     data, store = collection_dir(args.root, cfg), ArtifactStore(args.root)
     keys = teacher_keys(cfg, data)  # the teachers' keys depend on their batched groups
     tasks = task_set(args.distribution, "train")[: cfg.n_train_tasks or None]
-    members = [int(x) for x in args.tasks.split(",")] if args.tasks else range(len(tasks))
+    members = task_range(args.tasks) if args.tasks else range(len(tasks))
     horizon, rows = cfg.evaluation.horizon, []
     print(f"| task | SAC data, final | teacher, stage 1's episode | teacher, {args.episodes} other episodes |")
     print("|---|---|---|---|")
@@ -53,7 +53,7 @@ def main() -> None:
         teacher = load_bcq(store, keys[i]["bcq"], cfg)
         sac = read_metadata(task_file(data, i)).get("final_return", float("nan"))
         once = evaluate_bcq(teacher, args.distribution, tasks[i], cfg.teachers.bcq.eval_episodes,
-                            horizon, task_seed(args.data_seed, i) + 20_000, cfg.env)
+                            horizon, own_task_seed(task_seed(args.data_seed, i)), cfg.env)
         more = evaluate_bcq(teacher, args.distribution, tasks[i], args.episodes, horizon,
                             args.seed + 100 * i, cfg.env)
         rows.append((sac, once, more))

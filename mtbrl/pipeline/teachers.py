@@ -136,6 +136,12 @@ def teacher_keys(cfg: ExperimentConfig, data_dir: str | Path, gpus: float = 0.0)
     return keys
 
 
+def own_task_seed(task_seed: int) -> int:
+    """The episodes' seed of a teacher's score on its own task (`--evaluate`): its task seed +
+    20,000, apart from the SAC's final episode (+10,000) and the data's own episodes."""
+    return task_seed + 20_000
+
+
 def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: int | None,
                  seed: int, env_cfg: EnvConfig = EnvConfig()) -> float:
     env = make_env(distribution, task=task, horizon=horizon, **to_dict(env_cfg))
@@ -224,7 +230,7 @@ def train_teachers(distribution: str, task_indices: list[int], tasks: list,
             agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
             agent.load_state_dict(store.load("bcq", k["bcq"])[0])
             summaries[m]["bcq_return"] = evaluate_bcq(agent, distribution, tasks[m],
-                                                      cfg.bcq.eval_episodes, horizon, seeds[m] + 20_000,
+                                                      cfg.bcq.eval_episodes, horizon, own_task_seed(seeds[m]),
                                                       env_cfg)
     return summaries
 

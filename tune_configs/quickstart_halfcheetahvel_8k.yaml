@@ -6,6 +6,8 @@
 # students still stand on 4 of the 10 training tasks). One data seed, one command, scheduled as
 # `make quickstart` is: the full model and `neither` side by side on one core each, then
 # Contextual BCQ on two. The rest is the quickstart preset (60K SAC steps, 30K BCQ steps).
+# Its clean-clone run on the EPYC (2026-12-23; docs/benchmarks.md, "Every distribution end to end")
+# had the full model only level with `neither` on that CPU's data.
 experiment: quickstart_halfcheetahvel_8k
 description: HalfCheetahVel end to end on the quickstart preset with 64-64 reward ensembles and 8,000 stage-2 steps
 distributions: [HalfCheetahVel]

@@ -11,6 +11,8 @@ from pathlib import Path
 
 from mtbrl.errors import Interrupted, MtbrlError, one_line, root_cause
 
+INTERRUPTED_EXIT = 130  # as a shell reports a process ended by SIGINT
+
 DEFAULT_ROOT = "."
 
 
@@ -362,11 +364,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"mtbrl: interrupted; {resume_hint(args, argv)}", file=sys.stderr)
         _leave_ray()
-        return 130
+        return INTERRUPTED_EXIT
     except Interrupted as exc:
         print(f"mtbrl: interrupted ({one_line(exc)}); {resume_hint(args, argv)}", file=sys.stderr)
         _leave_ray()
-        return 130
+        return INTERRUPTED_EXIT
     except Exception as exc:  # noqa: BLE001 - bad input and storage failures: one line
         message = _user_error(exc)
         if message is None:
@@ -376,9 +378,26 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def entry() -> None:
+    """The `mtbrl` command. An interrupted run ends with `os._exit` once its output is flushed and
+    Ray is left: the interpreter's finalisation, with the interrupted calls' threads still live,
+    can crash (a CI run saw exit -11 after the "interrupted" line), and nothing it would do is
+    needed: every file was written to a temporary name and renamed, logging is shut down here."""
+    code = main()
+    if code == INTERRUPTED_EXIT:
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed or broken pipe: nothing left to say
+                pass
+        os._exit(code)
+    sys.exit(code)
+
+
 def _leave_ray() -> None:
     """Disconnect from Ray before the interpreter exits after Ctrl-C, rather than in its
-    finalisation with the interrupted calls' threads still live (a CI run saw exit -11 there)."""
+    finalisation (see `entry`)."""
     sys.stderr.flush()
     ray = sys.modules.get("ray")
     try:
@@ -404,4 +423,4 @@ def _user_error(exc: BaseException) -> str | None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -501,9 +501,14 @@ def test_ctrl_c_on_distill_exits_130_saying_how_to_continue(ray_session, tiny_da
     args = ["distill", "--preset", "tiny", "--root", str(tiny_root), "--address", address,
             "--set", "stage2.epochs=40"]
     stdout, stderr = tmp_path / "out.txt", tmp_path / "err.txt"
+    # The interpreter's own teardown is made to crash (an exit handler that dereferences NULL),
+    # as a CI run once saw it do (-11 after the line below was printed): the interrupted path
+    # must end the process with 130 without running that teardown.
+    crashing_teardown = ("import atexit, ctypes, runpy; atexit.register(ctypes.string_at, 0); "
+                         "runpy.run_module('mtbrl.cli', run_name='__main__', alter_sys=True)")
     with open(stdout, "w") as o, open(stderr, "w") as e:
-        proc = subprocess.Popen([sys.executable, "-m", "mtbrl.cli", *args], stdout=o, stderr=e,
-                                env=ENV, preexec_fn=interruptible)
+        proc = subprocess.Popen([sys.executable, "-c", crashing_teardown, *args], stdout=o,
+                                stderr=e, env=ENV, preexec_fn=interruptible)
     try:
         wait_for(lambda: "[full] epoch 1/40" in stdout.read_text(), 300, "the first epoch")
         proc.send_signal(signal.SIGINT)

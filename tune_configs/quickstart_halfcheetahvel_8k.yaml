@@ -10,16 +10,7 @@
 # had the full model only level with `neither` on that CPU's data.
 experiment: quickstart_halfcheetahvel_8k
 description: HalfCheetahVel end to end on the quickstart preset with 64-64 reward ensembles and 8,000 stage-2 steps
-distributions: [HalfCheetahVel]
-preset: quickstart
-seeds: [0]
-set:
-  teachers.reward_ensemble.hidden: [64, 64]
-  teachers.reward_ensemble.lr: 1.0e-3
-  teachers.reward_ensemble.steps: 5000
-  stage2.epochs: 80
-  stage2.eval_every: 8
+base: quickstart_8k.yaml  # its distribution, preset, settings (`set:`) and grid
+data_seeds: [0]
 children_per_trial: 0
 cpus_per_worker: {contextual_bcq: 2}
-grid:
-  method: {grid_search: [full, neither, contextual_bcq]}

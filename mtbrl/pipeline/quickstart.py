@@ -109,15 +109,14 @@ def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path):
     root/runs/quickstart/ (where `mtbrl resume` finds it again)."""
     import yaml
 
-    from mtbrl.configio import read_yaml
     from mtbrl.envs import get_distribution
-    from mtbrl.pipeline.sweep import load_sweep
+    from mtbrl.pipeline.sweep import load_sweep, sweep_mapping
 
     spec = load_sweep(sweep_file)
     if distribution is None or spec.distributions == [distribution]:
         return sweep_file, spec
     get_distribution(distribution)  # an unknown name: one line listing the known ones
-    raw = {k: v for k, v in read_yaml(sweep_file, "sweep").items() if k != "distribution"}
+    raw = {k: v for k, v in sweep_mapping(sweep_file).items() if k != "distribution"}
     raw.update(experiment=f"{spec.experiment}-{distribution}", distributions=[distribution])
     raw["description"] = f"{raw.get('description', spec.experiment)} (on {distribution})"
     path = root / "runs" / "quickstart" / f"{raw['experiment']}.yaml"

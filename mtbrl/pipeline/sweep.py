@@ -140,11 +140,16 @@ def _bounds(value: Any) -> list:
 
 TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions", "preset", "seeds",
             "data_seeds", "grid", "grids", "set", "num_samples", "max_concurrent_trials",
-            "workers_per_trial", "children_per_trial", "cpus_per_worker", "in_process"}
+            "workers_per_trial", "children_per_trial", "cpus_per_worker", "in_process", "base"}
+# keys a file replaces as a group when it gives any of them (its grid replaces the base's grids)
+ALTERNATIVES = ({"grid", "grids"}, {"distribution", "distributions"})
 
 
-def load_sweep(path: str | Path) -> SweepSpec:
-    """Parse and validate a sweep file; every mistake is one ConfigError naming file and key."""
+def sweep_mapping(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The keys of a sweep file with its `base:` resolved. `base: FILE` (relative to the file's
+    folder) takes every key of FILE, itself possibly based, but its `experiment` (each file names
+    its own results folder): the file's own keys replace the base's, except `set:`, whose
+    entries are merged key by key (the file's win)."""
     path = Path(path)
     raw = read_yaml(path, "sweep") or {}
     if not isinstance(raw, dict):
@@ -152,6 +157,35 @@ def load_sweep(path: str | Path) -> SweepSpec:
     for key in raw:
         if key not in TOP_KEYS:
             raise ConfigError(f"{path}: unknown key '{key}'; expected one of: {', '.join(sorted(TOP_KEYS))}")
+    raw = dict(raw)
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(f"{path}: 'base' must name a sweep file (relative to {path.parent}), "
+                          f"got {base!r}")
+    base_path = (path.parent / base).resolve()
+    chain = (*_chain, path.resolve())
+    if base_path in chain:
+        raise ConfigError(f"{path}: 'base' {base} leads back to {base_path}: a cycle of bases")
+    if not base_path.is_file():
+        raise ConfigError(f"{path}: 'base' {base}: no sweep file {base_path}")
+    inherited = sweep_mapping(base_path, chain)
+    inherited.pop("experiment", None)
+    for group in ALTERNATIVES:
+        if group & raw.keys():
+            for key in group:
+                inherited.pop(key, None)
+    merged = {**inherited, **raw}
+    if isinstance(inherited.get("set"), dict) and isinstance(raw.get("set"), dict):
+        merged["set"] = {**inherited["set"], **raw["set"]}
+    return merged
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Parse and validate a sweep file; every mistake is one ConfigError naming file and key."""
+    path = Path(path)
+    raw = sweep_mapping(path)
     where = str(path)
     dists = raw.get("distributions", raw.get("distribution"))
     dists = [dists] if isinstance(dists, str) else dists

@@ -9,6 +9,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from mtbrl.cli_logs import quiet_tune
 from mtbrl.errors import Interrupted, MtbrlError, one_line, root_cause
 
 INTERRUPTED_EXIT = 130  # as a shell reports a process ended by SIGINT
@@ -324,41 +325,10 @@ def resume_hint(args, argv: list[str]) -> str:
     return f"nothing was left half-written; rerun `{again}`"
 
 
-class _HideTuneRestoreHints(logging.Filter):
-    """Tune's messages on Ctrl-C and on restore name its own Python API (Tuner.restore) or
-    list unreported trials as errors; the CLI says how to continue instead."""
-
-    HIDDEN = ("Resume experiment with", "Trials did not complete", "Stop signal received",
-              "Failed to fetch metrics")
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        message = record.getMessage()
-        return not any(h in message for h in self.HIDDEN)
-
-
-class _HideStaleCheckpointError(logging.Filter):
-    """After a driver was killed, Tune's restored state still lists the checkpoint it had just
-    deleted (num_to_keep) but not yet recorded; deleting it again on the first new checkpoint
-    raises FileNotFoundError, which Tune logs as an ERROR traceback and then carries on with the
-    trial (the newer checkpoints are intact). That one harmless record is dropped."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        exc = record.exc_info[1] if record.exc_info else None
-        stale = (isinstance(exc, FileNotFoundError) and "Path not found" in str(exc)
-                 and "checkpoint_" in str(exc))
-        return not (stale and str(record.msg).startswith("Trial %s: Error handling checkpoint"))
-
-
-def _quiet_tune() -> None:
-    for name in ("ray.tune.tune", "ray.tune.analysis.experiment_analysis"):
-        logging.getLogger(name).addFilter(_HideTuneRestoreHints())
-    logging.getLogger("ray.tune.execution.tune_controller").addFilter(_HideStaleCheckpointError())
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
-    _quiet_tune()
+    quiet_tune()
     try:
         args.func(args)
     except KeyboardInterrupt:
@@ -382,9 +352,15 @@ def entry() -> None:
     """The `mtbrl` command. An interrupted run ends with `os._exit` once its output is flushed and
     Ray is left: the interpreter's finalisation, with the interrupted calls' threads still live,
     can crash (a CI run saw exit -11 after the "interrupted" line), and nothing it would do is
-    needed: every file was written to a temporary name and renamed, logging is shut down here."""
-    code = main()
-    if code == INTERRUPTED_EXIT:
+    needed: every file was written to a temporary name and renamed, logging is shut down here.
+    Where Ray could not be left, Ray's own exit handler must still stop what it started: then
+    the interpreter exits as usual."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # a second Ctrl-C while the first one was being handled
+        code = INTERRUPTED_EXIT
+    ray = sys.modules.get("ray")
+    if code == INTERRUPTED_EXIT and not (ray is not None and ray.is_initialized()):
         logging.shutdown()
         for stream in (sys.stdout, sys.stderr):
             try:

@@ -494,6 +494,13 @@ def test_ctrl_c_on_a_sweep_exits_130_and_a_second_driver_is_refused(
     assert head.startswith("ctrlc: 4 trials — ") and "running" not in head and "interrupted" in head
 
 
+def test_the_installed_command_is_the_entry_that_ends_an_interrupted_run_itself():
+    import tomllib
+
+    scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts == {"mtbrl": "mtbrl.cli:entry"}  # not main: its 130 would go through finalisation
+
+
 @pytest.mark.timeout(900)
 def test_ctrl_c_on_distill_exits_130_saying_how_to_continue(ray_session, tiny_data, tiny_teachers,
                                                             tiny_root, tmp_path):

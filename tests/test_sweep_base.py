@@ -44,6 +44,18 @@ def test_a_based_file_takes_the_base_keys_merges_set_and_names_its_own_experimen
     spec = load_sweep(grand)
     assert spec.experiment == "grand" and spec.set["distill.beta"] == 0.3
     assert sorted(t.cfg.method for t in spec.trials()) == ["full", "full", "neither", "neither"]
+    back = load_sweep(write_yaml(tmp_path / "more" / "back.yaml", {"base": "grand.yaml",
+                                                                   "grid": {"method": "full"}}))
+    assert [t.cfg.method for t in back.trials()] == ["full", "full"]  # grid replaces grids
+
+
+def test_a_based_file_replaces_the_distributions_and_an_empty_key_inherits(tmp_path):
+    write_yaml(tmp_path / "base.yaml", {**BASE, "description": "the base's own experiment"})
+    (tmp_path / "child.yaml").write_text("base: base.yaml\ndistribution: AntDir\nset:\ngrid:\n")
+    spec = load_sweep(tmp_path / "child.yaml")
+    assert spec.distributions == ["AntDir"]  # not the base's `distributions`
+    assert spec.set == BASE["set"] and spec.grids == [BASE["grid"]]  # empty keys are not given
+    assert spec.description == ""  # a description is of its own file, as the experiment is
 
 
 @pytest.mark.parametrize("child,message", [
@@ -52,11 +64,15 @@ def test_a_based_file_takes_the_base_keys_merges_set_and_names_its_own_experimen
     ({"base": "child.yaml"}, r"child\.yaml: 'base' child\.yaml leads back to .*child\.yaml"),
     ({"base": "loop.yaml"}, r"loop\.yaml: 'base' child\.yaml leads back to .*child\.yaml"),
     ({"base": "typo.yaml"}, r"typo\.yaml: unknown key 'sett'"),
+    ({"base": "preset.yaml"}, r"child\.yaml \(with base .*preset\.yaml\): preset must be one of"),
+    ({"base": "preset.yaml", "preset": "tiny", "set": {"distill.margn": 1.0}},
+     r"child\.yaml \(with base .*preset\.yaml\): set: unknown key 'distill\.margn'"),
 ])
 def test_a_bad_base_is_one_error_naming_the_file_that_is_wrong(tmp_path, child, message):
     write_yaml(tmp_path / "base.yaml", BASE)
     write_yaml(tmp_path / "loop.yaml", {"base": "child.yaml"})
     write_yaml(tmp_path / "typo.yaml", {**BASE, "sett": {}})
+    write_yaml(tmp_path / "preset.yaml", {**BASE, "preset": "tyni"})
     with pytest.raises(ConfigError, match=message):
         load_sweep(write_yaml(tmp_path / "child.yaml", child))
 

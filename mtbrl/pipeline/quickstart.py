@@ -110,7 +110,8 @@ def distribution_sweep(sweep_file: Path, distribution: str | None, root: Path):
     import yaml
 
     from mtbrl.envs import get_distribution
-    from mtbrl.pipeline.sweep import load_sweep, sweep_mapping
+    from mtbrl.pipeline.sweep import load_sweep
+    from mtbrl.pipeline.sweep_file import sweep_mapping
 
     spec = load_sweep(sweep_file)
     if distribution is None or spec.distributions == [distribution]:

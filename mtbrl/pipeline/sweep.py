@@ -13,10 +13,12 @@ from typing import Any
 
 import yaml
 
-from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, read_yaml, stable_hash
+from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, stable_hash
 from mtbrl.fileio import exclusive_lock, write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
+from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
 from mtbrl.pipeline.trials import Plan, Trial, trial_name
+
 
 FORMAT = 2  # sweep.json of a sweep this version can resume
 
@@ -49,6 +51,11 @@ class SweepSpec:
     cpus_per_worker: int | dict[str, int] | None = None
     in_process: bool | None = None
     description: str = ""
+    bases: list[str] = field(default_factory=list)  # the `base:` chain it was read through
+
+    @property
+    def where(self) -> str:
+        return where_of(self.path, self.bases)
 
     @property
     def runs_in_process(self) -> bool:
@@ -67,7 +74,7 @@ class SweepSpec:
         if key not in cache:  # the preset is read once per (distribution, seeds)
             cfg = load_preset(self.preset, distribution, seed=seed, data_seed=data_seed)
             fixed = {**self.set, "stage2.num_workers": self.workers_per_trial}
-            cache[key] = cfg.replace(fixed, where=f"{self.path}: set")
+            cache[key] = cfg.replace(fixed, where=f"{self.where}: set")
         return cache[key]
 
     def points(self) -> list[dict[str, Any]]:
@@ -101,7 +108,7 @@ class SweepSpec:
                 for ds in self.data_seeds:
                     base = self.base_config(d, s, ds)
                     for p in self.points():
-                        cfg = base.replace(p["overrides"], where=f"{self.path}: grid")
+                        cfg = base.replace(p["overrides"], where=f"{self.where}: grid")
                         cfg = self.placed(cfg)
                         params = {"distribution": d, "seed": s, "data_seed": ds, **p["overrides"]}
                         for k in samples:
@@ -116,14 +123,14 @@ class SweepSpec:
             cpus = cpus.get(cfg.method)
         if cpus is None or cpus == cfg.stage2.cpus_per_worker:
             return cfg
-        return cfg.replace({"stage2.cpus_per_worker": cpus}, where=f"{self.path}: cpus_per_worker")
+        return cfg.replace({"stage2.cpus_per_worker": cpus}, where=f"{self.where}: cpus_per_worker")
 
     def check_sampled(self) -> None:
         """Type-check every candidate value of the sampled entries (the ends of a range)."""
         for key, value in self.sampled().items():
             for candidate in _bounds(value):
                 for d in self.distributions:
-                    self.base_config(d).replace({key: candidate}, where=f"{self.path}: grid")
+                    self.base_config(d).replace({key: candidate}, where=f"{self.where}: grid")
 
 
 def _is_sampled(value: Any) -> bool:
@@ -138,60 +145,17 @@ def _bounds(value: Any) -> list:
     return list(next(iter(value.values())))
 
 
-TOP_KEYS = {"experiment", "description", "kind", "distribution", "distributions", "preset", "seeds",
-            "data_seeds", "grid", "grids", "set", "num_samples", "max_concurrent_trials",
-            "workers_per_trial", "children_per_trial", "cpus_per_worker", "in_process", "base"}
-# keys a file replaces as a group when it gives any of them (its grid replaces the base's grids)
-ALTERNATIVES = ({"grid", "grids"}, {"distribution", "distributions"})
-
-
-def sweep_mapping(path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """The keys of a sweep file with its `base:` resolved. `base: FILE` (relative to the file's
-    folder) takes every key of FILE, itself possibly based, but its `experiment` (each file names
-    its own results folder): the file's own keys replace the base's, except `set:`, whose
-    entries are merged key by key (the file's win)."""
-    path = Path(path)
-    raw = read_yaml(path, "sweep") or {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: a sweep file is a mapping of keys, got {type(raw).__name__}")
-    for key in raw:
-        if key not in TOP_KEYS:
-            raise ConfigError(f"{path}: unknown key '{key}'; expected one of: {', '.join(sorted(TOP_KEYS))}")
-    raw = dict(raw)
-    base = raw.pop("base", None)
-    if base is None:
-        return raw
-    if not isinstance(base, str) or not base.strip():
-        raise ConfigError(f"{path}: 'base' must name a sweep file (relative to {path.parent}), "
-                          f"got {base!r}")
-    base_path = (path.parent / base).resolve()
-    chain = (*_chain, path.resolve())
-    if base_path in chain:
-        raise ConfigError(f"{path}: 'base' {base} leads back to {base_path}: a cycle of bases")
-    if not base_path.is_file():
-        raise ConfigError(f"{path}: 'base' {base}: no sweep file {base_path}")
-    inherited = sweep_mapping(base_path, chain)
-    inherited.pop("experiment", None)
-    for group in ALTERNATIVES:
-        if group & raw.keys():
-            for key in group:
-                inherited.pop(key, None)
-    merged = {**inherited, **raw}
-    if isinstance(inherited.get("set"), dict) and isinstance(raw.get("set"), dict):
-        merged["set"] = {**inherited["set"], **raw["set"]}
-    return merged
-
-
 def load_sweep(path: str | Path) -> SweepSpec:
     """Parse and validate a sweep file; every mistake is one ConfigError naming file and key."""
     path = Path(path)
-    raw = sweep_mapping(path)
-    where = str(path)
+    raw, bases = read_sweep_file(path)
+    where = where_of(path, bases)
     dists = raw.get("distributions", raw.get("distribution"))
     dists = [dists] if isinstance(dists, str) else dists
     if not dists or not all(isinstance(d, str) for d in dists):
         raise ConfigError(f"{where}: 'distributions' must name one or more task distributions")
-    spec = SweepSpec(path=where, experiment=_typed(raw, "experiment", str, path.stem, where),
+    spec = SweepSpec(path=str(path), bases=bases,
+                     experiment=_typed(raw, "experiment", str, path.stem, where),
                      distributions=list(dists), preset=_typed(raw, "preset", str, "quickstart", where),
                      kind=_typed(raw, "kind", str, "stage2", where),
                      seeds=_int_list(raw, "seeds", [0, 1, 2], where),

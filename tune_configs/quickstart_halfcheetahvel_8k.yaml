@@ -7,7 +7,8 @@
 # `make quickstart` is: the full model and `neither` side by side on one core each, then
 # Contextual BCQ on two. The rest is the quickstart preset (60K SAC steps, 30K BCQ steps).
 # Its clean-clone run on the EPYC (2026-12-23; docs/benchmarks.md, "Every distribution end to end")
-# had the full model only level with `neither` on that CPU's data.
+# had the full model only level with `neither` on that CPU's data; on that data, stage-2 seed 1
+# at 12,000 steps beats it (quickstart_halfcheetahvel_12k_seed1.yaml, 2026-12-24).
 experiment: quickstart_halfcheetahvel_8k
 description: HalfCheetahVel end to end on the quickstart preset with 64-64 reward ensembles and 8,000 stage-2 steps
 base: quickstart_8k.yaml  # its distribution, preset, settings (`set:`) and grid

@@ -359,8 +359,7 @@ def entry() -> None:
         code = main()
     except KeyboardInterrupt:  # a second Ctrl-C while the first one was being handled
         code = INTERRUPTED_EXIT
-    ray = sys.modules.get("ray")
-    if code == INTERRUPTED_EXIT and not (ray is not None and ray.is_initialized()):
+    if code == INTERRUPTED_EXIT and _connected_ray() is None:
         logging.shutdown()
         for stream in (sys.stdout, sys.stderr):
             try:
@@ -375,13 +374,19 @@ def _leave_ray() -> None:
     """Disconnect from Ray before the interpreter exits after Ctrl-C, rather than in its
     finalisation (see `entry`)."""
     sys.stderr.flush()
-    ray = sys.modules.get("ray")
     try:
-        if ray is not None and ray.is_initialized():
+        ray = _connected_ray()
+        if ray is not None:
             ray.shutdown()
     except Exception as exc:  # noqa: BLE001 - the run is stopped either way: still exit 130
         print(f"mtbrl: note: disconnecting from Ray after Ctrl-C failed ({one_line(exc)})",
               file=sys.stderr)
+
+
+def _connected_ray():
+    """The Ray module where this process is connected to a cluster, else None (never imports it)."""
+    ray = sys.modules.get("ray")
+    return ray if ray is not None and ray.is_initialized() else None
 
 
 def _user_error(exc: BaseException) -> str | None:

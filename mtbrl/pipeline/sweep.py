@@ -19,7 +19,6 @@ from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
 from mtbrl.pipeline.trials import Plan, Trial, trial_name
 
-
 FORMAT = 2  # sweep.json of a sweep this version can resume
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")

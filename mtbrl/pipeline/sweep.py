@@ -17,9 +17,8 @@ from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, stabl
 from mtbrl.fileio import exclusive_lock, write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
+from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record
 from mtbrl.pipeline.trials import Plan, Trial, trial_name
-
-FORMAT = 2  # sweep.json of a sweep this version can resume
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
 KINDS = ("stage2", "transfer")
@@ -308,15 +307,10 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     info_path = out / "sweep.json"
     out.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
-        if (resume and info_path.exists()
-                and json.loads(info_path.read_text()).get("format") != FORMAT):
-            raise MtbrlError(f"{info_path}: this sweep was started by an older mtbrl, whose Tune "
-                             "state this version cannot resume; move the folder aside and run it "
-                             "afresh")
-        write_atomic_text(info_path, json.dumps(
-            {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
-             "experiment": spec.experiment, "format": FORMAT, "trials": spec.n_trials}, indent=1))
+        record = read_record(info_path, resume)
         trials = spec.trials()
+        check_same_trials(info_path, record, trials, spec.where)  # before anything is written
+        write_record(info_path, path, root, storage, spec.experiment, trials)
         ensure_ray(address)
         check_workspace(str(root))
         made = {key: ensure_stages(cfg, root, show=show)

@@ -108,3 +108,42 @@ def test_a_setting_added_later_keeps_the_keys_of_what_was_made_before_it():
     bf16 = cfg.replace({"teachers.bcq.vae_precision": "bf16", "contextual_bcq.vae_precision": "bf16"})
     assert component_keys(bf16.teachers, "f" * 64, 0, "HalfCheetahVel", group)["bcq"] != "9591983fdb781581"
     assert bf16.section_hash(*sections) != "327158cbd921e902"
+
+
+def test_select_best_by_online_return_keeps_each_members_best_evaluated_state(tiny_data, tmp_path,
+                                                                             tiny_cfg):
+    """`teachers.bcq.select_best_by_online_return` (the official code's model selection) on a
+    batched group of two teachers: each stored teacher is the state whose online return was the
+    best of its evaluations (every `eval_every` steps and at the end), and scores it again."""
+    from mtbrl.algos.bcq import BCQ
+    from mtbrl.envs import get_distribution
+    from mtbrl.pipeline.teachers import evaluate_bcq, train_teachers
+
+    torch.set_num_threads(1)
+    data = [task_file(tiny_data[0], i) for i in (0, 1)]
+    tasks, seeds, horizon = [0.0, 1.0], [7, 8], 40
+    spec = get_distribution("HalfCheetahVel")
+
+    def run(select: bool, steps: int, root):
+        cfg = tiny_cfg.replace({"teachers.bcq.steps": steps, "teachers.bcq.eval_every": 40,
+                                "teachers.bcq.eval_episodes": 1,
+                                "teachers.bcq.select_best_by_online_return": select}).teachers
+        made = train_teachers("HalfCheetahVel", [0, 1], tasks, data, cfg, seeds, root,
+                              horizon=horizon)
+        out = []
+        for m, summary in enumerate(made):
+            state, meta = ArtifactStore(root).load("bcq", summary["keys"]["bcq"])
+            agent = BCQ(spec.obs_dim, spec.act_dim, spec.max_action, cfg.bcq)
+            agent.load_state_dict(state)
+            # the selection's episodes: the group's first seed, one episode
+            out.append((meta.get("best_return"),
+                        evaluate_bcq(agent, "HalfCheetahVel", tasks[m], 1, horizon, seeds[0])))
+        return out
+
+    selected = run(True, 120, tmp_path / "selected")
+    plain = {steps: run(False, steps, tmp_path / f"plain{steps}") for steps in (40, 80, 120)}
+    for m, (best, again) in enumerate(selected):
+        assert best is not None and again == best  # the stored state is the one that scored it
+        candidates = [plain[steps][m][1] for steps in (40, 80, 120)]  # the states it evaluated
+        assert plain[120][m][0] is None  # no selection: the final state, no best_return
+        assert best == max(candidates), (m, best, candidates)

@@ -144,9 +144,12 @@ def own_task_seed(task_seed: int) -> int:
 
 def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: int | None,
                  seed: int, env_cfg: EnvConfig = EnvConfig()) -> float:
+    """The mean return of `agent` on `task`; the RNG streams of the caller are left as they were
+    (a selection during training must not reseed the training's noise)."""
     env = make_env(distribution, task=task, horizon=horizon, **to_dict(env_cfg))
-    torch.manual_seed(seed)  # the candidates' noise: the same model gives the same return
-    returns = rollout(env, agent.act, episodes, seed=seed)
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)  # the candidates' noise: the same model gives the same return
+        returns = rollout(env, agent.act, episodes, seed=seed)
     return sum(returns) / len(returns)
 
 
@@ -274,15 +277,18 @@ def _done(summary: dict, name: str, result: dict, wall: float) -> None:
 
 def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizon, seed, env_cfg):
     """USES THE ENVIRONMENT during batch training (the official code's model selection):
-    keeps, per member, the state with the best online return on its own task."""
+    keeps, per member, the state with the best online return on its own task. The evaluations
+    draw from none of the training's random streams, so the states evaluated are those a run
+    without the selection passes through."""
 
     def on_step(step: int, extra: dict) -> None:
         if step % cfg.bcq.eval_every and step != cfg.bcq.steps:
             return
         best_return, best_state = extra.setdefault("best_return", {}), extra.setdefault("best_state", {})
         for j, task in enumerate(tasks):
-            lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
-                       agent.actor.max_action, cfg.bcq)
+            with torch.random.fork_rng():  # building `lone` draws weights: not from training's stream
+                lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
+                           agent.actor.max_action, cfg.bcq)
             lone.load_state_dict(agent.member_state(j))
             ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed, env_cfg)
             if ret > best_return.get(j, float("-inf")):

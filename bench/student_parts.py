@@ -9,6 +9,10 @@ teacher. A diagnostic of docs/benchmarks.md (issue 14).
         [--episodes 2] [--set distill.standardise=true] [--run RUN_DIR]
 
 With --run, the policy of a finished run folder (config.yaml, policy.pt) is scored instead.
+With --fit, each task's distillation errors are printed before its returns: Eq. 15's
+||G_T(s, nu) - G_D(s, nu, z)||^2 and Eq. 16's xi error on 1,024 of the task's states (z the
+posterior mean, nu shared), beside the teacher's own spread of candidates over nu (the scale of
+a candidate's difference), and the student's G error against the nearest other teacher.
 """
 
 from __future__ import annotations
@@ -60,6 +64,27 @@ def mixed_parts(student, teacher, z, mix: str):
     return q1, sample, perturb
 
 
+@torch.no_grad()
+def fit_errors(student, teacher, others, obs, z) -> str:
+    """Per-state means over `obs` (N, d): G_D's and xi_D's squared errors against `teacher`, the
+    teacher's candidate spread E||G_T(s, nu) - G_T(s, nu')||^2 / 2, and G_D against the nearest
+    of `others` (index -> teacher)."""
+    n = obs.shape[0]
+    nu = torch.randn(n, teacher.vae.latent_dim).clamp(-0.5, 0.5)
+    nu2 = torch.randn(n, teacher.vae.latent_dim).clamp(-0.5, 0.5)
+    zz = z.expand(n, -1)
+    a_t = teacher.vae.decode(obs, nu).reshape(n, -1)
+    a_s = student.generate(obs, nu, zz).reshape(n, -1)
+    spread = (a_t - teacher.vae.decode(obs, nu2).reshape(n, -1)).square().sum(-1).mean() / 2
+    xi_t = teacher.actor.unscaled(obs, a_t).reshape(n, -1)
+    xi_s = student.perturbation(obs, a_t, zz).reshape(n, -1)
+    g_err = (a_t - a_s).square().sum(-1).mean()
+    near = min(((a_s - o.vae.decode(obs, nu).reshape(n, -1)).square().sum(-1).mean().item(), j)
+               for j, o in others.items())
+    return (f"G error {g_err:.3f} (teacher's spread {spread:.3f}; nearest other teacher {near[1]}: "
+            f"{near[0]:.3f}), xi error {(xi_t - xi_s).square().sum(-1).mean():.3f}")
+
+
 def mean_return(env, parts, n: int, episodes: int) -> float:
     @torch.no_grad()
     def act(obs):
@@ -77,9 +102,10 @@ def main() -> None:
     parser.add_argument("--distribution", default="HalfCheetahVel")
     parser.add_argument("--at", default="2000,4000", help="training steps to score at")
     parser.add_argument("--tasks", default="4,8", help="training-task indices")
-    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--episodes", type=int, default=2, help="per mix; 0: no returns (--fit)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--run", help="score a finished run folder's policy instead of training")
+    parser.add_argument("--fit", action="store_true", help="print each task's distillation errors")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
@@ -87,14 +113,23 @@ def main() -> None:
     k, at = len(keys), sorted(int(s) for s in args.at.split(","))
     tasks, store = task_set(args.distribution, "train"), ArtifactStore(args.root)
     indices = [int(t) for t in args.tasks.split(",")]
-    teachers = {i: load_bcq(store, keys[i]["bcq"], cfg) for i in indices}
+    teachers = {i: load_bcq(store, keys[i]["bcq"], cfg)
+                for i in (range(k) if args.fit else indices)}
     held, n = TaskStreams(algo.batches, range(k), seed=7), cfg.teachers.bcq.n_candidates
 
     def score(student, label: str) -> None:
         with torch.no_grad():
             z = student.encoder(held.sample(256).context().reshape(k, 256, -1)).mean
         print(label, flush=True)
+        states = held.sample(1024).obs.reshape(k, 1024, -1) if args.fit else None
         for i in indices:
+            if args.fit:
+                torch.manual_seed(1)
+                print(f"  training task {i} ({tasks[i]:.2f}): " + fit_errors(
+                    student, teachers[i], {j: t for j, t in teachers.items() if j != i},
+                    states[i], z[i]), flush=True)
+            if args.episodes == 0:
+                continue
             env = make_env(args.distribution, task=tasks[i], horizon=cfg.evaluation.horizon,
                            **to_dict(cfg.env))
             row = [f"G{m[0]}xi{m[1]}Q{m[2]} "

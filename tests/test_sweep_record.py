@@ -1,6 +1,7 @@
-"""sweep.json records each trial's resolved config, and `--resume` refuses a sweep file (or a
-base of it) that now gives other settings (pipeline/sweep_record.py): trial names hash only what
-tells siblings apart, so an edited `set:` would otherwise mix two settings in one results table."""
+"""sweep.json records each trial's kind and resolved config, and a resume refuses a sweep file
+(or a base of it, or the preset) that now gives other settings once a trial has started
+(pipeline/sweep_record.py): trial names hash only what tells siblings apart, so an edited `set:`
+would otherwise mix two settings in one results table."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
+from mtbrl.errors import ConfigError
 from mtbrl.pipeline.sweep import load_sweep
 from mtbrl.pipeline.sweep_record import check_same_trials, differences, write_record
+from mtbrl.pipeline.trials import trial_dir
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = yaml.safe_load((REPO / "tune_configs" / "tiny.yaml").read_text())
@@ -43,6 +47,7 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     recorded = info.read_bytes()
     names = sorted(json.loads(recorded)["configs"])
     assert names == sorted(t.name for t in load_sweep(sweep).trials()) and len(names) == 4
+    trial_dir(tmp_path / "ws", "edited", names[0]).mkdir(parents=True)  # as a trial's start does
     write_yaml(base, {**TINY, "experiment": "base_run", "set": {"stage2.epochs": 5}})
     assert sorted(t.name for t in load_sweep(sweep).trials()) == names  # same names, other epochs
     out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
@@ -54,21 +59,31 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     assert line.startswith(f"mtbrl: error: {sweep} (with base {base}): no longer gives the "
                            f"trials {info} was started with (settings changed: "
                            "stage2.epochs 3 -> 5)"), line
+    assert line.endswith(f"or move {info.parent} and {trial_dir(tmp_path / 'ws', 'edited')} "
+                         "aside to start afresh"), line
     assert info.read_bytes() == recorded  # nothing written, Ray not started
-    assert not (tmp_path / "ws" / "runs").exists()
+    assert not (tmp_path / "ws" / "runs" / "tune").exists()
 
 
-def test_resume_lists_added_trials_and_passes_an_unchanged_file(tmp_path):
+def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path):
     base, sweep, info = started(tmp_path)
-    record = json.loads(info.read_text())
-    check_same_trials(info, record, load_sweep(sweep).trials(), "x")  # the same file: no error
-    check_same_trials(info, {"format": 2}, [], "x")  # a record from before configs: not checked
-    write_yaml(sweep, {"base": "base.yaml", "seeds": [0, 1]})
-    try:
-        check_same_trials(info, record, load_sweep(sweep).trials(), "edited.yaml")
-    except Exception as err:  # noqa: BLE001 - the message is what is checked
-        assert "trials added: " in str(err) and "seed1" in str(err) and "settings changed" not in str(err)
-    else:
-        raise AssertionError("a sweep that gained trials was resumed")
+    record, runs = json.loads(info.read_text()), trial_dir(tmp_path / "ws", "edited")
+    trials = load_sweep(sweep).trials()
+    check_same_trials(info, record, trials, "x", runs)  # the same file: no error
+    check_same_trials(info, {"format": 2}, [], "x", runs)  # a record from before configs
+    write_yaml(sweep, {"base": "base.yaml", "seeds": [1]})
+    moved = load_sweep(sweep).trials()
+    check_same_trials(info, record, moved, "x", runs)  # no trial started yet: nothing to mix
+    trial_dir(tmp_path / "ws", "edited", trials[0].name).mkdir(parents=True)
+    with pytest.raises(ConfigError, match=r"4 trials added: .*seed1.*; 4 trials gone: .*seed0"):
+        check_same_trials(info, record, moved, "edited.yaml", runs)
+    # where a trial runs is not what it computes: another machine may resume it on more CPUs
+    write_yaml(sweep, {"base": "base.yaml", "seeds": [0], "cpus_per_worker": 2,
+                       "set": {"stage2.epochs": 3, "device": "cpu"}})
+    check_same_trials(info, record, load_sweep(sweep).trials(), "x", runs)
+    write_yaml(sweep, {"base": "base.yaml", "seeds": [0], "set": {"stage2.epochs": 3,
+                                                                  "distill.beta": 0.3}})
+    with pytest.raises(ConfigError, match=r"settings changed: distill\.beta 0\.[0-9]+ -> 0\.3\)"):
+        check_same_trials(info, record, load_sweep(sweep).trials(), "x", runs)
     assert differences({"a": {"b": 1, "c": 2}}, {"a": {"b": 1, "d": 2}}) == [
         "a.c 2 -> (gone)", "a.d (not set) -> 2"]

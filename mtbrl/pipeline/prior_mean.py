@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mtbrl.fileio import atomic_path, read_folder_table
+from mtbrl.pipeline.trials import trial_dir
 
 FILE = "prior_mean.parquet"
 SCHEMA = pa.schema([("trial_id", pa.string()), ("config_hash", pa.string()), ("method", pa.string()),
@@ -27,10 +28,6 @@ SCHEMA = pa.schema([("trial_id", pa.string()), ("config_hash", pa.string()), ("m
 def read_prior_mean(folder: str | Path) -> pd.DataFrame:
     return read_folder_table(Path(folder) / FILE, SCHEMA, "prior-mean returns")
 
-
-def trial_dir(root: str | Path, experiment: str, trial_id: str) -> Path:
-    """Where a sweep trial's run folder is (pipeline/tune_job.py's trial_fn makes it)."""
-    return Path(root) / "runs" / "sweeps" / experiment / trial_id
 
 
 def finished_run(run_dir: Path):

@@ -18,7 +18,7 @@ from mtbrl.fileio import exclusive_lock, write_atomic_text
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
 from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record
-from mtbrl.pipeline.trials import Plan, Trial, trial_name
+from mtbrl.pipeline.trials import Plan, Trial, trial_dir, trial_name
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
 KINDS = ("stage2", "transfer")
@@ -309,7 +309,8 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
         record = read_record(info_path, resume)
         trials = spec.trials()
-        check_same_trials(info_path, record, trials, spec.where)  # before anything is written
+        check_same_trials(info_path, record, trials, spec.where,  # before anything is written
+                          trial_dir(root, spec.experiment))
         write_record(info_path, path, root, storage, spec.experiment, trials)
         ensure_ray(address)
         check_workspace(str(root))

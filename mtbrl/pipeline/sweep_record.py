@@ -1,9 +1,13 @@
 """sweep.json: what a sweep's results folder records of how it was started (the sweep file, the
-workspace, Tune's storage, the number of trials and each trial's resolved config), and the check
-that `--resume` continues the same trials. A trial's name hashes only what tells it apart from
-its siblings (its grid point and seeds), not the `set:` block or a base file's settings, so
-without the check an edited file or base would let Tune keep the finished trials' results and
-train the unfinished ones under other settings, in one results table."""
+workspace, Tune's storage, the number of trials, each trial's kind and resolved config, and the
+mtbrl that resolved them), and the check that a resume (`mtbrl sweep --resume`, `mtbrl resume`,
+a rerun `mtbrl quickstart`) continues the same trials. A trial's name hashes only what tells it
+apart from its siblings (its grid point and seeds), not the `set:` block, a base file's settings
+or the preset, so without the check an edited file, base or preset would let Tune keep the
+finished trials' results and train the others under other settings, in one results table.
+Settings that say where a trial runs, not what it computes (PLACEMENT), are not compared: a
+sweep resumed on another machine may change them. Until a trial has started (its run folder
+exists) any change is taken: nothing would be mixed."""
 
 from __future__ import annotations
 
@@ -11,18 +15,39 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mtbrl import __version__
 from mtbrl.config import key_dict
 from mtbrl.errors import ConfigError, MtbrlError
 from mtbrl.fileio import write_atomic_text
+from mtbrl.pipeline.results import git_commit
 
 FORMAT = 2  # sweep.json of a sweep this version can resume
 SHOWN = 6  # changed settings an error lists before "and N more"
+# where a trial runs (devices, CPU and GPU shares, compilation), not what it computes
+PLACEMENT = ("device", "stage2.cpus_per_worker", "stage2.gpus_per_worker", "collect.num_gpus",
+             "teachers.num_gpus", "transfer.num_gpus", "distill.compile")
 
 
 def resolved_configs(trials) -> dict[str, Any]:
-    """Trial name -> its config as the caches key it (`key_dict`: settings added later at their
-    defaults and how often work saves itself left out), as JSON would read it back."""
-    return json.loads(json.dumps({t.name: key_dict(t.cfg) for t in trials}, default=str))
+    """Trial name -> its kind and its config as the caches key it (`key_dict`: settings added
+    later at their defaults and how often work saves itself left out) but PLACEMENT, as JSON
+    would read it back."""
+    out = {}
+    for t in trials:
+        cfg = key_dict(t.cfg)
+        for dotted in PLACEMENT:
+            *parents, leaf = dotted.split(".")
+            section = cfg
+            for key in parents:
+                section = section.get(key, {})
+            section.pop(leaf, None)
+        out[t.name] = {"trial_kind": t.kind, **cfg}
+    return json.loads(json.dumps(out, default=str))
+
+
+def mtbrl_version() -> str:
+    commit = git_commit()
+    return f"{__version__} ({commit})" if commit else __version__
 
 
 def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
@@ -38,22 +63,24 @@ def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
     return info
 
 
-def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str) -> None:
-    """On resume: the sweep file (with its bases) must still give the trials the sweep started
+def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
+                      runs: Path) -> None:
+    """On resume: once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the
+    sweep file (with its bases and the preset) must still give the trials the sweep started
     with, setting for setting; otherwise one ConfigError naming the file and what changed.
     A record written before configs were recorded is not checked."""
     before = (info or {}).get("configs")
     if before is None:
         return
     now = resolved_configs(trials)
-    if now == before:
+    if now == before or not any((runs / name).is_dir() for name in before.keys() | now.keys()):
         return
     parts = []
     added, removed = sorted(now.keys() - before.keys()), sorted(before.keys() - now.keys())
-    if added:
-        parts.append(f"trials added: {', '.join(added[:3])}" + (" ..." if len(added) > 3 else ""))
-    if removed:
-        parts.append(f"trials gone: {', '.join(removed[:3])}" + (" ..." if len(removed) > 3 else ""))
+    for label, names in (("added", added), ("gone", removed)):
+        if names:
+            parts.append(f"{len(names)} trials {label}: {', '.join(names[:3])}"
+                         + (" ..." if len(names) > 3 else ""))
     changes: list[str] = []
     for name in sorted(now.keys() & before.keys()):
         for change in differences(before[name], now[name]):
@@ -62,9 +89,12 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     if changes:
         more = f" and {len(changes) - SHOWN} more" if len(changes) > SHOWN else ""
         parts.append("settings changed: " + "; ".join(changes[:SHOWN]) + more)
+    version = info.get("mtbrl")
+    if version and version != mtbrl_version():
+        parts.append(f"recorded by mtbrl {version}, this is {mtbrl_version()}: presets may differ")
     raise ConfigError(f"{where}: no longer gives the trials {info_path} was started with "
-                      f"({'; '.join(parts)}); restore the file and its bases to resume, or run "
-                      "the new settings as another experiment (another `experiment:` name)")
+                      f"({'; '.join(parts)}); restore the file, its bases or that mtbrl to resume, "
+                      f"or move {info_path.parent} and {runs} aside to start afresh")
 
 
 def differences(old: Any, new: Any, path: str = "") -> list[str]:
@@ -88,4 +118,4 @@ def write_record(info_path: Path, path: str | Path, root: Path, storage: str, ex
     write_atomic_text(info_path, json.dumps(
         {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
          "experiment": experiment, "format": FORMAT, "trials": len(trials),
-         "configs": resolved_configs(trials)}, indent=1))
+         "mtbrl": mtbrl_version(), "configs": resolved_configs(trials)}, indent=1))

@@ -10,12 +10,19 @@ Values Tune draws (choice/uniform/loguniform) are applied once, where the trial 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 from mtbrl.config import ExperimentConfig, stable_hash
 from mtbrl.pipeline.results import STAGE2_SECTIONS
 
 TRIAL_KEY = "trial"  # the search-space entry that names the trial
+
+
+def trial_dir(root: str | Path, experiment: str, trial_id: str = "") -> Path:
+    """A sweep trial's run folder, made when it starts (pipeline/tune_job.py's trial_fn); with
+    no `trial_id`, the folder of the experiment's trials."""
+    return Path(root) / "runs" / "sweeps" / experiment / trial_id
 
 
 def trial_name(distribution: str, method: str, seed: int, params: dict, sample: int | None = None) -> str:

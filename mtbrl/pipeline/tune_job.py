@@ -25,7 +25,7 @@ from mtbrl.data.results import smoothed_last
 from mtbrl.errors import Interrupted
 from mtbrl.pipeline import results
 from mtbrl.pipeline.status import read_trials
-from mtbrl.pipeline.trials import TRIAL_KEY, Plan, Trial
+from mtbrl.pipeline.trials import TRIAL_KEY, Plan, Trial, trial_dir
 
 TRIAL_STARTS = "trial_starts.log"
 WRITE_EVERY_S = 5.0  # trials.parquet after a result: at most this often (at once on a state change)
@@ -122,7 +122,7 @@ def trial_fn(config: dict, plan: Plan) -> None:
 
     trial = plan.trial(config)  # resolved once on the driver; Tune's draws applied here
     root = Path(plan.root)
-    run_dir = root / "runs" / "sweeps" / plan.experiment / trial.name
+    run_dir = trial_dir(root, plan.experiment, trial.name)
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / TRIAL_STARTS, "a") as f:  # one line per start: a resumed trial adds one
         f.write(f"{time.time():.3f} pid={os.getpid()} cpus={assigned_cpus()}\n")

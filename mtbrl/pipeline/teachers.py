@@ -147,8 +147,8 @@ def evaluate_bcq(agent: BCQ, distribution: str, task, episodes: int, horizon: in
     """The mean return of `agent` on `task`; the RNG streams of the caller are left as they were
     (a selection during training must not reseed the training's noise)."""
     env = make_env(distribution, task=task, horizon=horizon, **to_dict(env_cfg))
-    with torch.random.fork_rng():
-        torch.manual_seed(seed)  # the candidates' noise: the same model gives the same return
+    with torch.random.fork_rng(devices=[]):  # the CPU stream only: a GPU's is never touched
+        torch.default_generator.manual_seed(seed)  # the candidates' noise: same model, same return
         returns = rollout(env, agent.act, episodes, seed=seed)
     return sum(returns) / len(returns)
 
@@ -285,10 +285,10 @@ def _best_by_return(agent: BCQ, cfg: TeachersConfig, distribution, tasks, horizo
         if step % cfg.bcq.eval_every and step != cfg.bcq.steps:
             return
         best_return, best_state = extra.setdefault("best_return", {}), extra.setdefault("best_state", {})
+        with torch.random.fork_rng(devices=[]):  # building `lone` draws weights: not training's stream
+            lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
+                       agent.actor.max_action, cfg.bcq)
         for j, task in enumerate(tasks):
-            with torch.random.fork_rng():  # building `lone` draws weights: not from training's stream
-                lone = BCQ(agent.actor.net.layers[0].weight.shape[1] - agent.act_dim, agent.act_dim,
-                           agent.actor.max_action, cfg.bcq)
             lone.load_state_dict(agent.member_state(j))
             ret = evaluate_bcq(lone, distribution, task, cfg.bcq.eval_episodes, horizon, seed, env_cfg)
             if ret > best_return.get(j, float("-inf")):

@@ -69,9 +69,9 @@ def fit_errors(student, teacher, others, obs, z) -> str:
     """Per-state means over `obs` (N, d): G_D's and xi_D's squared errors against `teacher`, the
     teacher's candidate spread E||G_T(s, nu) - G_T(s, nu')||^2 / 2, and G_D against the nearest
     of `others` (index -> teacher)."""
-    n = obs.shape[0]
-    nu = torch.randn(n, teacher.vae.latent_dim).clamp(-0.5, 0.5)
-    nu2 = torch.randn(n, teacher.vae.latent_dim).clamp(-0.5, 0.5)
+    n, clip = obs.shape[0], teacher.vae.latent_clip
+    nu = torch.randn(n, teacher.vae.latent_dim).clamp(-clip, clip)
+    nu2 = torch.randn(n, teacher.vae.latent_dim).clamp(-clip, clip)
     zz = z.expand(n, -1)
     a_t = teacher.vae.decode(obs, nu).reshape(n, -1)
     a_s = student.generate(obs, nu, zz).reshape(n, -1)
@@ -79,10 +79,20 @@ def fit_errors(student, teacher, others, obs, z) -> str:
     xi_t = teacher.actor.unscaled(obs, a_t).reshape(n, -1)
     xi_s = student.perturbation(obs, a_t, zz).reshape(n, -1)
     g_err = (a_t - a_s).square().sum(-1).mean()
-    near = min(((a_s - o.vae.decode(obs, nu).reshape(n, -1)).square().sum(-1).mean().item(), j)
-               for j, o in others.items())
-    return (f"G error {g_err:.3f} (teacher's spread {spread:.3f}; nearest other teacher {near[1]}: "
-            f"{near[0]:.3f}), xi error {(xi_t - xi_s).square().sum(-1).mean():.3f}")
+    near = min((((a_s - o.vae.decode(obs, nu).reshape(n, -1)).square().sum(-1).mean().item(), j)
+                for j, o in others.items()), default=None)
+    near = f"; nearest other teacher {near[1]}: {near[0]:.3f}" if near else ""
+    return (f"G error {g_err:.3f} (teacher's spread {spread:.3f}{near}), "
+            f"xi error {(xi_t - xi_s).square().sum(-1).mean():.3f}")
+
+
+def task_label(task) -> str:
+    """A task's parameter in two decimals (a velocity, a direction, a goal or a dict of them)."""
+    if isinstance(task, dict):
+        return ", ".join(f"{k} {task_label(v)}" for k, v in task.items())
+    if isinstance(task, (list, tuple)):
+        return "(" + ", ".join(task_label(v) for v in task) + ")"
+    return f"{task:.2f}" if isinstance(task, float) else str(task)
 
 
 def mean_return(env, parts, n: int, episodes: int) -> float:
@@ -107,6 +117,8 @@ def main() -> None:
     parser.add_argument("--run", help="score a finished run folder's policy instead of training")
     parser.add_argument("--fit", action="store_true", help="print each task's distillation errors")
     args = parser.parse_args()
+    if args.episodes < 0 or (args.episodes == 0 and not args.fit):
+        parser.error("--episodes must be at least 1 (0 only with --fit)")
     torch.set_num_threads(1)
     cfg, keys, algo = workspace_algorithm(args.root, args.preset, args.distribution, args.set,
                                           method="full")
@@ -116,16 +128,17 @@ def main() -> None:
     teachers = {i: load_bcq(store, keys[i]["bcq"], cfg)
                 for i in (range(k) if args.fit else indices)}
     held, n = TaskStreams(algo.batches, range(k), seed=7), cfg.teachers.bcq.n_candidates
+    # --fit's states: the same at every --at step, and drawn apart from the streams z comes from
+    states = TaskStreams(algo.batches, range(k), seed=8).sample(1024).obs.reshape(k, 1024, -1)
 
     def score(student, label: str) -> None:
         with torch.no_grad():
             z = student.encoder(held.sample(256).context().reshape(k, 256, -1)).mean
         print(label, flush=True)
-        states = held.sample(1024).obs.reshape(k, 1024, -1) if args.fit else None
         for i in indices:
             if args.fit:
                 torch.manual_seed(1)
-                print(f"  training task {i} ({tasks[i]:.2f}): " + fit_errors(
+                print(f"  training task {i} ({task_label(tasks[i])}): " + fit_errors(
                     student, teachers[i], {j: t for j, t in teachers.items() if j != i},
                     states[i], z[i]), flush=True)
             if args.episodes == 0:

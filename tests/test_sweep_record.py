@@ -71,6 +71,7 @@ def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path
     trials = load_sweep(sweep).trials()
     check_same_trials(info, record, trials, "x", runs)  # the same file: no error
     check_same_trials(info, {"format": 2}, [], "x", runs)  # a record from before configs
+    check_same_trials(info, {**record, "configs_format": 0}, [], "x", runs)  # of another layout
     write_yaml(sweep, {"base": "base.yaml", "seeds": [1]})
     moved = load_sweep(sweep).trials()
     check_same_trials(info, record, moved, "x", runs)  # no trial started yet: nothing to mix

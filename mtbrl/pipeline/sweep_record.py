@@ -23,6 +23,8 @@ from mtbrl.pipeline.results import git_commit
 
 FORMAT = 2  # sweep.json of a sweep this version can resume
 SHOWN = 6  # changed settings an error lists before "and N more"
+# of the records' "configs" (what resolved_configs leaves in): a record of another is not compared
+CONFIGS_FORMAT = 1
 # where a trial runs (devices, CPU and GPU shares, compilation), not what it computes
 PLACEMENT = ("device", "stage2.cpus_per_worker", "stage2.gpus_per_worker", "collect.num_gpus",
              "teachers.num_gpus", "transfer.num_gpus", "distill.compile")
@@ -68,9 +70,9 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     """On resume: once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the
     sweep file (with its bases and the preset) must still give the trials the sweep started
     with, setting for setting; otherwise one ConfigError naming the file and what changed.
-    A record written before configs were recorded is not checked."""
+    A record written before configs were recorded, or in another CONFIGS_FORMAT, is not checked."""
     before = (info or {}).get("configs")
-    if before is None:
+    if before is None or info.get("configs_format") != CONFIGS_FORMAT:
         return
     now = resolved_configs(trials)
     if now == before or not any((runs / name).is_dir() for name in before.keys() | now.keys()):
@@ -118,4 +120,5 @@ def write_record(info_path: Path, path: str | Path, root: Path, storage: str, ex
     write_atomic_text(info_path, json.dumps(
         {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
          "experiment": experiment, "format": FORMAT, "trials": len(trials),
-         "mtbrl": mtbrl_version(), "configs": resolved_configs(trials)}, indent=1))
+         "mtbrl": mtbrl_version(), "configs_format": CONFIGS_FORMAT,
+         "configs": resolved_configs(trials)}, indent=1))

@@ -29,7 +29,6 @@ def read_prior_mean(folder: str | Path) -> pd.DataFrame:
     return read_folder_table(Path(folder) / FILE, SCHEMA, "prior-mean returns")
 
 
-
 def finished_run(run_dir: Path):
     """The config of the run in `run_dir` if its policy file is there and newer than its config
     (a run restarted under another config has not exported its policy yet), else None."""

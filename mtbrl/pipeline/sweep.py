@@ -14,7 +14,7 @@ from typing import Any
 import yaml
 
 from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, stable_hash
-from mtbrl.fileio import exclusive_lock, write_atomic_text
+from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
 from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record

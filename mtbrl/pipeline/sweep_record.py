@@ -91,9 +91,9 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     if changes:
         more = f" and {len(changes) - SHOWN} more" if len(changes) > SHOWN else ""
         parts.append("settings changed: " + "; ".join(changes[:SHOWN]) + more)
-    version = info.get("mtbrl")
-    if version and version != mtbrl_version():
-        parts.append(f"recorded by mtbrl {version}, this is {mtbrl_version()}: presets may differ")
+    version, this = info.get("mtbrl"), mtbrl_version()
+    if version and version != this:
+        parts.append(f"recorded by mtbrl {version}, this is {this}: presets may differ")
     raise ConfigError(f"{where}: no longer gives the trials {info_path} was started with "
                       f"({'; '.join(parts)}); restore the file, its bases or that mtbrl to resume, "
                       f"or move {info_path.parent} and {runs} aside to start afresh")

@@ -7,6 +7,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements-lock.txt
 PIP_VERSION := 26.3.1
+# make test runs the suite in TEST_WORKERS pytest processes (pytest-xdist), a test file to each
+# in turn (--dist loadfile: a module's fixtures, such as the notebooks' tiny sweep, are built once).
+# Each process has its own 2-CPU local Ray cluster and tiny workspace. TEST_WORKERS=0 runs it in
+# one process.
+TEST_WORKERS ?= 2
+PYTEST_WORKERS = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 .PHONY: install quickstart test margins bench lock clean
 
@@ -22,14 +28,14 @@ quickstart: install
 	$(BIN)/mtbrl quickstart
 
 test: install
-	$(BIN)/python -m pytest -q --durations=20 tests
+	$(BIN)/python -m pytest -q $(PYTEST_WORKERS) --durations=20 tests
 
 # The tests that assert learning, over seeds 0-2, and how far each measured value sits from its
 # bound (value/bound: below 1 passes; the smaller, the wider the margin).
 margins: install
 	rm -f .margins.jsonl
 	for s in 0 1 2; do MTBRL_TEST_SEED=$$s MTBRL_MARGIN_LOG=$(CURDIR)/.margins.jsonl \
-	  $(BIN)/python -m pytest -q -p no:cacheprovider -m learning tests || exit 1; done
+	  $(BIN)/python -m pytest -q $(PYTEST_WORKERS) -p no:cacheprovider -m learning tests || exit 1; done
 	$(BIN)/python tests/learning.py .margins.jsonl
 
 bench: install

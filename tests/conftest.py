@@ -1,4 +1,8 @@
-"""Test-session fixtures: one local Ray cluster and one tiny stage 0-1 workspace for all tests."""
+"""Test-session fixtures: one local Ray cluster and one tiny stage 0-1 workspace for all tests.
+
+`make test` runs the suite in two pytest-xdist processes; each is a session of its own, with its
+own cluster and workspace (the Makefile's TEST_WORKERS).
+"""
 
 from __future__ import annotations
 

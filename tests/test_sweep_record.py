@@ -88,3 +88,21 @@ def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path
         check_same_trials(info, record, load_sweep(sweep).trials(), "x", runs)
     assert differences({"a": {"b": 1, "c": 2}}, {"a": {"b": 1, "d": 2}}) == [
         "a.c 2 -> (gone)", "a.d (not set) -> 2"]
+
+
+def test_resume_refuses_once_a_trial_started_and_the_record_is_gone(tmp_path):
+    _, sweep, info = started(tmp_path)
+    trials, runs = load_sweep(sweep).trials(), trial_dir(tmp_path / "ws", "edited")
+    info.unlink()
+    check_same_trials(info, None, trials, "x", runs, resume=True)  # nothing started: a fresh run
+    trial_dir(tmp_path / "ws", "edited", trials[0].name).mkdir(parents=True)
+    check_same_trials(info, None, trials, "x", runs)  # not a resume: nothing to continue
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(tmp_path / "ws"), "--resume"], capture_output=True, text=True,
+                         env=ENV, timeout=120)
+    assert out.returncode == 2, out.stderr[-2000:]
+    line = out.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    assert f"cannot resume: {info} is gone but trials of this sweep have started ({runs})" in line
+    assert line.endswith(f"or move {info.parent} and {runs} aside to start afresh"), line
+    assert not info.exists() and not (tmp_path / "ws" / "runs" / "tune").exists()

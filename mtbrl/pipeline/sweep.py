@@ -310,7 +310,7 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
         record = read_record(info_path, resume)
         trials = spec.trials()
         check_same_trials(info_path, record, trials, spec.where,  # before anything is written
-                          trial_dir(root, spec.experiment))
+                          trial_dir(root, spec.experiment), resume)
         write_record(info_path, path, root, storage, spec.experiment, trials)
         ensure_ray(address)
         check_workspace(str(root))

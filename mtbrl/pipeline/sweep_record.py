@@ -66,12 +66,21 @@ def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
 
 
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
-                      runs: Path) -> None:
+                      runs: Path, resume: bool = False) -> None:
     """On resume: once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the
     sweep file (with its bases and the preset) must still give the trials the sweep started
     with, setting for setting; otherwise one ConfigError naming the file and what changed.
-    A record written before configs were recorded, or in another CONFIGS_FORMAT, is not checked."""
-    before = (info or {}).get("configs")
+    A resume whose record is gone once a trial has started is refused too: nothing is left to
+    check against. A record written before configs were recorded, or in another CONFIGS_FORMAT,
+    is not checked."""
+    if info is None:
+        if resume and runs.is_dir() and any(p.is_dir() for p in runs.iterdir()):
+            raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials of this "
+                              f"sweep have started ({runs}), so nothing records the settings "
+                              f"they were started with; restore {info_path.name}, or move "
+                              f"{info_path.parent} and {runs} aside to start afresh")
+        return
+    before = info.get("configs")
     if before is None or info.get("configs_format") != CONFIGS_FORMAT:
         return
     now = resolved_configs(trials)

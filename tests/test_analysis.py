@@ -202,6 +202,28 @@ def test_references_are_computed_once_and_stored_in_the_results_folder(tmp_path,
     assert legend["references"] == ["random", "zero"]
 
 
+def test_each_trials_horizon_is_the_one_sweep_json_recorded_not_the_edited_files(tmp_path):
+    from mtbrl.envs import get_distribution
+    from mtbrl.pipeline.references import evaluated_tasks
+
+    rows = curve_rows(1, tasks=(0.5, 1.5), seeds=(0, 1))  # preset tiny: 30-step episodes
+    recorded, other = sorted(rows["trial_id"].unique())
+    sweep = tmp_path / "hand.yaml"  # the sweep file, edited after the sweep started
+    sweep.write_text("experiment: hand\ndistributions: [HalfCheetahVel]\npreset: tiny\n"
+                     "seeds: [0]\nset: {evaluation.horizon: 50}\n")
+    (tmp_path / "sweep.json").write_text(json.dumps(
+        {"path": str(sweep), "configs_format": 1,
+         "configs": {recorded: {"trial_kind": "stage2", "evaluation": {"horizon": 40}}}}))
+    tasks = evaluated_tasks(rows, tmp_path)
+    assert sorted(set(tasks["horizon"])) == [40, 50]  # a trial without a record: the file's
+    assert len(tasks) == 4 and set(tasks["task_index"]) == {0, 1}
+    (tmp_path / "sweep.json").write_text(json.dumps({"path": str(sweep), "configs_format": 1,
+                                                     "configs": {recorded: {"evaluation": {}}}}))
+    own = get_distribution("HalfCheetahVel").horizon  # no horizon set: the distribution's own
+    assert sorted(set(evaluated_tasks(rows, tmp_path)["horizon"])) == sorted([50, own])
+    assert set(evaluated_tasks(rows)["horizon"]) == {30}  # no folder: the preset's
+
+
 def test_figure_with_absent_methods_raises_naming_them(tmp_path):
     rows = hand_rows(methods=("full", "contextual_bcq"))
     with pytest.raises(MissingRunsError, match=r"main_comparison: .*method pearl on HalfCheet"

@@ -61,10 +61,27 @@ def write_references(folder: str | Path, rows: pd.DataFrame) -> pd.DataFrame:
     return merged.reset_index(drop=True)
 
 
+def recorded_horizons(folder: str | Path | None) -> dict[str, int | None]:
+    """Trial name -> its evaluation's `horizon` setting as the folder's sweep.json recorded it
+    when the sweep started (None: the distribution's own); empty without such a record."""
+    from mtbrl.pipeline.sweep_record import CONFIGS_FORMAT
+
+    info = Path(folder) / "sweep.json" if folder is not None else None
+    if info is None or not info.exists():
+        return {}
+    record = json.loads(info.read_text())
+    if record.get("configs_format") != CONFIGS_FORMAT:
+        return {}
+    return {name: (cfg.get("evaluation") or {}).get("horizon")
+            for name, cfg in (record.get("configs") or {}).items()}
+
+
 def episode_horizon(folder: str | Path | None, preset: str, distribution: str,
                     params: str | None) -> int:
-    """The evaluation's episode length of a run: its preset, the sweep's `set` (when the folder's
-    sweep.json names a sweep file that still exists) and its overrides (`params`)."""
+    """The evaluation's episode length of a run that sweep.json has no config of (a sweep
+    started before configs were recorded, or rows from elsewhere): its preset, the sweep's `set`
+    (when the folder's sweep.json names a sweep file that still exists) and its overrides
+    (`params`)."""
     from mtbrl.config import load_preset
     from mtbrl.envs import get_distribution
 
@@ -81,14 +98,25 @@ def episode_horizon(folder: str | Path | None, preset: str, distribution: str,
 
 
 def evaluated_tasks(rows: pd.DataFrame, folder: str | Path | None = None) -> pd.DataFrame:
-    """One row per (distribution, split, horizon, task_index, task) that `rows` evaluated."""
+    """One row per (distribution, split, horizon, task_index, task) that `rows` evaluated; each
+    trial's horizon is the one its config had when the sweep started (sweep.json), not what the
+    sweep file, maybe edited since, gives now."""
+    from mtbrl.envs import get_distribution
+
     rows = rows[(rows["task_index"] >= 0) & rows["task"].notna()]
-    runs = rows.drop_duplicates(["preset", "distribution", "params"])
-    horizons = {(r.preset, r.distribution, r.params): episode_horizon(folder, r.preset,
-                                                                      r.distribution, r.params)
-                for r in runs.itertuples()}
-    rows = rows.assign(horizon=[horizons[k] for k in zip(rows["preset"], rows["distribution"],
-                                                           rows["params"])])
+    recorded = recorded_horizons(folder)
+    key = ["trial_id", "preset", "distribution", "params"]
+    horizons, unrecorded = {}, {}
+    for r in rows.drop_duplicates(key).itertuples():
+        if r.trial_id in recorded:
+            h = recorded[r.trial_id] or get_distribution(r.distribution).horizon
+        else:
+            run = (r.preset, r.distribution, r.params)
+            if run not in unrecorded:
+                unrecorded[run] = episode_horizon(folder, *run)
+            h = unrecorded[run]
+        horizons[(r.trial_id, r.preset, r.distribution, r.params)] = int(h)
+    rows = rows.assign(horizon=[horizons[k] for k in zip(*(rows[c] for c in key))])
     return rows.drop_duplicates(["distribution", "split", "horizon", "task_index"])[
         ["distribution", "split", "horizon", "task_index", "task"]].reset_index(drop=True)
 

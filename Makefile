@@ -10,9 +10,9 @@ PIP_VERSION := 26.3.1
 # make test runs the suite in TEST_WORKERS pytest processes (pytest-xdist), a test file to each
 # in turn (--dist loadfile: a module's fixtures, such as the notebooks' tiny sweep, are built once).
 # Each process has its own 2-CPU local Ray cluster and tiny workspace. TEST_WORKERS=0 runs it in
-# one process.
+# one process (so does an empty one).
 TEST_WORKERS ?= 2
-PYTEST_WORKERS = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+PYTEST_WORKERS = $(if $(filter-out 0,$(strip $(TEST_WORKERS))),-n $(strip $(TEST_WORKERS)) --dist loadfile)
 
 .PHONY: install quickstart test margins bench lock clean
 

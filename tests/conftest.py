@@ -1,4 +1,4 @@
-"""Test-session fixtures: one local Ray cluster and one tiny stage 0-1 workspace for all tests.
+"""Test-session fixtures: one local Ray cluster and one tiny stage 0-1 workspace per test process.
 
 `make test` runs the suite in two pytest-xdist processes; each is a session of its own, with its
 own cluster and workspace (the Makefile's TEST_WORKERS).
@@ -16,8 +16,9 @@ os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-# One thread in the test process: Ray workers and subprocesses use the other core, and two
-# spinning OpenMP threads on a busy 2-core machine slow every small op down several times.
+# One thread in each test process: the other test process, Ray workers and subprocesses share
+# the cores, and spinning OpenMP threads on a busy 2-core machine slow every small op down
+# several times.
 torch.set_num_threads(1)
 
 

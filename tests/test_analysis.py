@@ -218,10 +218,13 @@ def test_each_trials_horizon_is_the_one_sweep_json_recorded_not_the_edited_files
     assert sorted(set(tasks["horizon"])) == [40, 50]  # a trial without a record: the file's
     assert len(tasks) == 4 and set(tasks["task_index"]) == {0, 1}
     (tmp_path / "sweep.json").write_text(json.dumps({"path": str(sweep), "configs_format": 1,
-                                                     "configs": {recorded: {"evaluation": {}}}}))
+                                                     "configs": {recorded: {"evaluation": {"horizon": None}}}}))
     own = get_distribution("HalfCheetahVel").horizon  # no horizon set: the distribution's own
     assert sorted(set(evaluated_tasks(rows, tmp_path)["horizon"])) == sorted([50, own])
     assert set(evaluated_tasks(rows)["horizon"]) == {30}  # no folder: the preset's
+    for ids in (float("nan"), None):  # rows without trial ids take the sweep file's
+        assert set(evaluated_tasks(rows.assign(trial_id=ids), tmp_path)["horizon"]) == {50}
+    assert set(evaluated_tasks(rows.drop(columns="trial_id"), tmp_path)["horizon"]) == {50}
 
 
 def test_figure_with_absent_methods_raises_naming_them(tmp_path):

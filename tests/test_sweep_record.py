@@ -97,12 +97,14 @@ def test_resume_refuses_once_a_trial_started_and_the_record_is_gone(tmp_path):
     check_same_trials(info, None, trials, "x", runs, resume=True)  # nothing started: a fresh run
     trial_dir(tmp_path / "ws", "edited", trials[0].name).mkdir(parents=True)
     check_same_trials(info, None, trials, "x", runs)  # not a resume: nothing to continue
+    with pytest.raises(ConfigError, match=r"^x: cannot resume: .*sweep\.json is gone"):
+        check_same_trials(info, None, trials, "x", runs, resume=True)
     out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
                           str(tmp_path / "ws"), "--resume"], capture_output=True, text=True,
                          env=ENV, timeout=120)
     assert out.returncode == 2, out.stderr[-2000:]
     line = out.stderr.strip()
     assert "\n" not in line and "Traceback" not in line
-    assert f"cannot resume: {info} is gone but trials of this sweep have started ({runs})" in line
+    assert f"cannot resume: {info} is gone but trials have started in {runs}; restore it" in line
     assert line.endswith(f"or move {info.parent} and {runs} aside to start afresh"), line
     assert not info.exists() and not (tmp_path / "ws" / "runs" / "tune").exists()

@@ -98,25 +98,29 @@ def episode_horizon(folder: str | Path | None, preset: str, distribution: str,
 
 
 def evaluated_tasks(rows: pd.DataFrame, folder: str | Path | None = None) -> pd.DataFrame:
-    """One row per (distribution, split, horizon, task_index, task) that `rows` evaluated; each
-    trial's horizon is the one its config had when the sweep started (sweep.json), not what the
-    sweep file, maybe edited since, gives now."""
+    """One row per (distribution, split, horizon, task_index, task) that `rows` evaluated; a
+    trial's horizon is the one sweep.json recorded for it (written as the sweep last started;
+    a resume refuses a file that gives its trials other settings), else what the sweep file
+    and the row's `params` give now. Rows without a `trial_id` (hand-made ones) take the latter."""
     from mtbrl.envs import get_distribution
 
     rows = rows[(rows["task_index"] >= 0) & rows["task"].notna()]
     recorded = recorded_horizons(folder)
-    key = ["trial_id", "preset", "distribution", "params"]
+    columns = ["trial_id", "preset", "distribution", "params"]
+    # missing values as None (NaN != NaN would make every such row a key of its own)
+    keys = [tuple(None if pd.isna(v) else v for v in k)
+            for k in zip(*(rows[c] if c in rows else [None] * len(rows) for c in columns))]
     horizons, unrecorded = {}, {}
-    for r in rows.drop_duplicates(key).itertuples():
-        if r.trial_id in recorded:
-            h = recorded[r.trial_id] or get_distribution(r.distribution).horizon
+    for key in dict.fromkeys(keys):
+        trial, preset, distribution, params = key
+        if trial in recorded:
+            h = recorded[trial] or get_distribution(distribution).horizon
         else:
-            run = (r.preset, r.distribution, r.params)
-            if run not in unrecorded:
-                unrecorded[run] = episode_horizon(folder, *run)
-            h = unrecorded[run]
-        horizons[(r.trial_id, r.preset, r.distribution, r.params)] = int(h)
-    rows = rows.assign(horizon=[horizons[k] for k in zip(*(rows[c] for c in key))])
+            if key[1:] not in unrecorded:
+                unrecorded[key[1:]] = episode_horizon(folder, preset, distribution, params)
+            h = unrecorded[key[1:]]
+        horizons[key] = int(h)
+    rows = rows.assign(horizon=[horizons[k] for k in keys])
     return rows.drop_duplicates(["distribution", "split", "horizon", "task_index"])[
         ["distribution", "split", "horizon", "task_index", "task"]].reset_index(drop=True)
 

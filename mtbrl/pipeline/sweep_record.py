@@ -75,10 +75,9 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     is not checked."""
     if info is None:
         if resume and runs.is_dir() and any(p.is_dir() for p in runs.iterdir()):
-            raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials of this "
-                              f"sweep have started ({runs}), so nothing records the settings "
-                              f"they were started with; restore {info_path.name}, or move "
-                              f"{info_path.parent} and {runs} aside to start afresh")
+            raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials have "
+                              f"started in {runs}; restore it, or move {info_path.parent} and "
+                              f"{runs} aside to start afresh")
         return
     before = info.get("configs")
     if before is None or info.get("configs_format") != CONFIGS_FORMAT:

@@ -16,7 +16,7 @@ import yaml
 
 from mtbrl.errors import ConfigError
 from mtbrl.pipeline.sweep import load_sweep
-from mtbrl.pipeline.sweep_record import check_same_trials, differences, write_record
+from mtbrl.pipeline.sweep_record import check_same_trials, differences, read_record, write_record
 from mtbrl.pipeline.trials import trial_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,6 +63,14 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
                          "aside to start afresh"), line
     assert info.read_bytes() == recorded  # nothing written, Ray not started
     assert not (tmp_path / "ws" / "runs" / "tune").exists()
+    # a fresh start into the same folder is refused too: its 3 epochs would sit beside the 5
+    assert read_record(info, resume=False) == json.loads(recorded)
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(tmp_path / "ws")], capture_output=True, text=True, env=ENV,
+                         timeout=120)
+    assert out.returncode == 2 and "settings changed: stage2.epochs 3 -> 5" in out.stderr, \
+        out.stderr[-2000:]
+    assert info.read_bytes() == recorded and not (tmp_path / "ws" / "runs" / "tune").exists()
 
 
 def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path):

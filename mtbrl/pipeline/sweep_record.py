@@ -1,10 +1,11 @@
 """sweep.json: what a sweep's results folder records of how it was started (the sweep file, the
 workspace, Tune's storage, the number of trials, each trial's kind and resolved config, and the
 mtbrl that resolved them), and the check that a resume (`mtbrl sweep --resume`, `mtbrl resume`,
-a rerun `mtbrl quickstart`) continues the same trials. A trial's name hashes only what tells it
-apart from its siblings (its grid point and seeds), not the `set:` block, a base file's settings
-or the preset, so without the check an edited file, base or preset would let Tune keep the
-finished trials' results and train the others under other settings, in one results table.
+a rerun `mtbrl quickstart`), or a fresh start into the same results folder, runs the same
+trials. A trial's name hashes only what tells it apart from its siblings (its grid point and
+seeds), not the `set:` block, a base file's settings or the preset, so without the check an
+edited file, base or preset would let Tune keep the finished trials' results and train the
+others under other settings, in one results table.
 Settings that say where a trial runs, not what it computes (PLACEMENT), are not compared: a
 sweep resumed on another machine may change them. Until a trial has started (its run folder
 exists) any change is taken: nothing would be mixed."""
@@ -53,11 +54,13 @@ def mtbrl_version() -> str:
 
 
 def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
-    """The record of the sweep being resumed (None when starting afresh or none was written);
-    one of an older format is refused."""
-    if not (resume and info_path.exists()):
+    """The record the sweep's last start wrote (None: none was written); on resume one of an
+    older format is refused, on a fresh start it is not compared (None)."""
+    if not info_path.exists():
         return None
     info = json.loads(info_path.read_text())
+    if info.get("format") != FORMAT and not resume:
+        return None
     if info.get("format") != FORMAT:
         raise MtbrlError(f"{info_path}: this sweep was started by an older mtbrl, whose Tune "
                          "state this version cannot resume; move the folder aside and run it "
@@ -67,9 +70,11 @@ def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
 
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
                       runs: Path, resume: bool = False) -> None:
-    """On resume: once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the
-    sweep file (with its bases and the preset) must still give the trials the sweep started
-    with, setting for setting; otherwise one ConfigError naming the file and what changed.
+    """Once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the sweep file
+    (with its bases and the preset) must still give the trials the sweep started with, setting
+    for setting, otherwise one ConfigError naming the file and what changed: on resume, and on
+    a fresh start too, whose trials write into the same results table (rows the new settings do
+    not rewrite, such as later epochs or trials no longer in the grid, would stay beside them).
     A resume whose record is gone once a trial has started is refused too: nothing is left to
     check against. A record written before configs were recorded, or in another CONFIGS_FORMAT,
     is not checked."""

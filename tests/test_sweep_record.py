@@ -42,6 +42,16 @@ def started(tmp_path: Path) -> tuple[Path, Path, Path]:
     return base, sweep, info
 
 
+def refused(sweep: Path, root: Path, *flags: str) -> str:
+    """`mtbrl sweep` of `sweep` refused (exit 2): its one error line."""
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+                          str(root), *flags], capture_output=True, text=True, env=ENV, timeout=120)
+    assert out.returncode == 2, out.stderr[-2000:]
+    line = out.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    return line
+
+
 def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     base, sweep, info = started(tmp_path)
     recorded = info.read_bytes()
@@ -50,12 +60,7 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     trial_dir(tmp_path / "ws", "edited", names[0]).mkdir(parents=True)  # as a trial's start does
     write_yaml(base, {**TINY, "experiment": "base_run", "set": {"stage2.epochs": 5}})
     assert sorted(t.name for t in load_sweep(sweep).trials()) == names  # same names, other epochs
-    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
-                          str(tmp_path / "ws"), "--resume"], capture_output=True, text=True,
-                         env=ENV, timeout=120)
-    assert out.returncode == 2, out.stderr[-2000:]
-    line = out.stderr.strip()
-    assert "\n" not in line and "Traceback" not in line
+    line = refused(sweep, tmp_path / "ws", "--resume")
     assert line.startswith(f"mtbrl: error: {sweep} (with base {base}): no longer gives the "
                            f"trials {info} was started with (settings changed: "
                            "stage2.epochs 3 -> 5)"), line
@@ -65,11 +70,7 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     assert not (tmp_path / "ws" / "runs" / "tune").exists()
     # a fresh start into the same folder is refused too: its 3 epochs would sit beside the 5
     assert read_record(info, resume=False) == json.loads(recorded)
-    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
-                          str(tmp_path / "ws")], capture_output=True, text=True, env=ENV,
-                         timeout=120)
-    assert out.returncode == 2 and "settings changed: stage2.epochs 3 -> 5" in out.stderr, \
-        out.stderr[-2000:]
+    assert "settings changed: stage2.epochs 3 -> 5" in refused(sweep, tmp_path / "ws")
     assert info.read_bytes() == recorded and not (tmp_path / "ws" / "runs" / "tune").exists()
 
 
@@ -107,12 +108,7 @@ def test_resume_refuses_once_a_trial_started_and_the_record_is_gone(tmp_path):
     check_same_trials(info, None, trials, "x", runs)  # not a resume: nothing to continue
     with pytest.raises(ConfigError, match=r"^x: cannot resume: .*sweep\.json is gone"):
         check_same_trials(info, None, trials, "x", runs, resume=True)
-    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
-                          str(tmp_path / "ws"), "--resume"], capture_output=True, text=True,
-                         env=ENV, timeout=120)
-    assert out.returncode == 2, out.stderr[-2000:]
-    line = out.stderr.strip()
-    assert "\n" not in line and "Traceback" not in line
+    line = refused(sweep, tmp_path / "ws", "--resume")
     assert f"cannot resume: {info} is gone but trials have started in {runs}; restore it" in line
     assert line.endswith(f"or move {info.parent} and {runs} aside to start afresh"), line
     assert not info.exists() and not (tmp_path / "ws" / "runs" / "tune").exists()

@@ -217,8 +217,9 @@ def test_each_trials_horizon_is_the_one_sweep_json_recorded_not_the_edited_files
     tasks = evaluated_tasks(rows, tmp_path)
     assert sorted(set(tasks["horizon"])) == [40, 50]  # a trial without a record: the file's
     assert len(tasks) == 4 and set(tasks["task_index"]) == {0, 1}
-    (tmp_path / "sweep.json").write_text(json.dumps({"path": str(sweep), "configs_format": 1,
-                                                     "configs": {recorded: {"evaluation": {"horizon": None}}}}))
+    (tmp_path / "sweep.json").write_text(json.dumps(
+        {"path": str(sweep), "configs_format": 1,
+         "configs": {recorded: {"evaluation": {"horizon": None}}}}))
     own = get_distribution("HalfCheetahVel").horizon  # no horizon set: the distribution's own
     assert sorted(set(evaluated_tasks(rows, tmp_path)["horizon"])) == sorted([50, own])
     assert set(evaluated_tasks(rows)["horizon"]) == {30}  # no folder: the preset's

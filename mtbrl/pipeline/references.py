@@ -64,16 +64,13 @@ def write_references(folder: str | Path, rows: pd.DataFrame) -> pd.DataFrame:
 def recorded_horizons(folder: str | Path | None) -> dict[str, int | None]:
     """Trial name -> its evaluation's `horizon` setting as the folder's sweep.json recorded it
     when the sweep started (None: the distribution's own); empty without such a record."""
-    from mtbrl.pipeline.sweep_record import CONFIGS_FORMAT
+    from mtbrl.pipeline.sweep_record import recorded_configs
 
     info = Path(folder) / "sweep.json" if folder is not None else None
     if info is None or not info.exists():
         return {}
-    record = json.loads(info.read_text())
-    if record.get("configs_format") != CONFIGS_FORMAT:
-        return {}
-    return {name: (cfg.get("evaluation") or {}).get("horizon")
-            for name, cfg in (record.get("configs") or {}).items()}
+    configs = recorded_configs(json.loads(info.read_text())) or {}
+    return {name: (cfg.get("evaluation") or {}).get("horizon") for name, cfg in configs.items()}
 
 
 def episode_horizon(folder: str | Path | None, preset: str, distribution: str,

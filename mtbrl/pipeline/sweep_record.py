@@ -59,13 +59,21 @@ def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
     if not info_path.exists():
         return None
     info = json.loads(info_path.read_text())
-    if info.get("format") != FORMAT and not resume:
-        return None
     if info.get("format") != FORMAT:
+        if not resume:
+            return None
         raise MtbrlError(f"{info_path}: this sweep was started by an older mtbrl, whose Tune "
                          "state this version cannot resume; move the folder aside and run it "
                          "afresh")
     return info
+
+
+def recorded_configs(info: dict[str, Any]) -> dict[str, Any] | None:
+    """The record's trial name -> kind and config, None when it has none in this version's
+    layout (CONFIGS_FORMAT)."""
+    if info.get("configs_format") != CONFIGS_FORMAT:
+        return None
+    return info.get("configs")
 
 
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
@@ -84,8 +92,8 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
                               f"started in {runs}; restore it, or move {info_path.parent} and "
                               f"{runs} aside to start afresh")
         return
-    before = info.get("configs")
-    if before is None or info.get("configs_format") != CONFIGS_FORMAT:
+    before = recorded_configs(info)
+    if before is None:
         return
     now = resolved_configs(trials)
     if now == before or not any((runs / name).is_dir() for name in before.keys() | now.keys()):

@@ -112,3 +112,37 @@ def test_resume_refuses_once_a_trial_started_and_the_record_is_gone(tmp_path):
     assert f"cannot resume: {info} is gone but trials have started in {runs}; restore it" in line
     assert line.endswith(f"or move {info.parent} and {runs} aside to start afresh"), line
     assert not info.exists() and not (tmp_path / "ws" / "runs" / "tune").exists()
+
+
+def test_resume_refuses_a_drawn_entrys_changed_domain_once_a_drawn_trial_started(tmp_path):
+    grid = {"method": {"grid_search": ["full"]}, "distill.margin": {"uniform": [0.5, 4.0]}}
+    sweep = write_yaml(tmp_path / "drawn.yaml", {**TINY, "experiment": "drawn", "grid": grid,
+                                                 "num_samples": 2})
+    spec, root = load_sweep(sweep), tmp_path / "ws"
+    info, runs = root / "results" / "drawn" / "sweep.json", trial_dir(root, "drawn")
+    info.parent.mkdir(parents=True)
+    write_record(info, sweep, root, str(root / "runs" / "tune"), spec.experiment, spec.trials(),
+                 spec.sampled())
+    record = json.loads(info.read_text())
+    assert [c["sampled"] for c in record["configs"].values()] == [
+        {"distill.margin": {"uniform": [0.5, 4.0]}}] * 2
+    write_yaml(sweep, {**TINY, "experiment": "drawn", "num_samples": 2,
+                       "grid": {**grid, "distill.margin": {"uniform": [0.5, 3.0]}}})
+    moved = load_sweep(sweep)
+    check_same_trials(info, record, moved.trials(), "x", runs, domains=moved.sampled())
+    # a drawn trial's folder is named after its draw, not after the record's trial names
+    (runs / f"{moved.trials()[0].name[:-len('-sample0')]}-3f2a9c1d04-sample0").mkdir(parents=True)
+    with pytest.raises(ConfigError, match=r"settings changed: sampled\.distill\.margin\.uniform "
+                                          r"\[0\.5, 4\.0\] -> \[0\.5, 3\.0\]\)"):
+        check_same_trials(info, record, moved.trials(), "x", runs, domains=moved.sampled())
+    assert "sampled.distill.margin.uniform [0.5, 4.0] -> [0.5, 3.0]" in refused(sweep, root,
+                                                                               "--resume")
+    assert json.loads(info.read_text()) == record
+    # a record from before the domains (configs_format 1) is compared without them
+    older = {**record, "configs_format": 1, "configs": {
+        name: {k: v for k, v in c.items() if k != "sampled"} for name, c in record["configs"].items()}}
+    check_same_trials(info, older, moved.trials(), "x", runs, domains=moved.sampled())
+    write_yaml(sweep, {**TINY, "experiment": "drawn", "num_samples": 2, "grid": grid,
+                       "set": {"distill.beta": 0.3}})
+    with pytest.raises(ConfigError, match=r"settings changed: distill\.beta"):
+        check_same_trials(info, older, load_sweep(sweep).trials(), "x", runs)

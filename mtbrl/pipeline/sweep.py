@@ -310,8 +310,8 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
         record = read_record(info_path, resume)
         trials = spec.trials()
         check_same_trials(info_path, record, trials, spec.where,  # before anything is written
-                          trial_dir(root, spec.experiment), resume)
-        write_record(info_path, path, root, storage, spec.experiment, trials)
+                          trial_dir(root, spec.experiment), resume, spec.sampled())
+        write_record(info_path, path, root, storage, spec.experiment, trials, spec.sampled())
         ensure_ray(address)
         check_workspace(str(root))
         made = {key: ensure_stages(cfg, root, show=show)

@@ -5,7 +5,9 @@ a rerun `mtbrl quickstart`), or a fresh start into the same results folder, runs
 trials. A trial's name hashes only what tells it apart from its siblings (its grid point and
 seeds), not the `set:` block, a base file's settings or the preset, so without the check an
 edited file, base or preset would let Tune keep the finished trials' results and train the
-others under other settings, in one results table.
+others under other settings, in one results table. Entries Tune draws (choice / uniform /
+loguniform) are recorded as their domains: a trial's config holds only the preset's value there,
+and its run folder is named after what was drawn.
 Settings that say where a trial runs, not what it computes (PLACEMENT), are not compared: a
 sweep resumed on another machine may change them. Until a trial has started (its run folder
 exists) any change is taken: nothing would be mixed."""
@@ -24,16 +26,19 @@ from mtbrl.pipeline.results import git_commit
 
 FORMAT = 2  # sweep.json of a sweep this version can resume
 SHOWN = 6  # changed settings an error lists before "and N more"
-# of the records' "configs" (what resolved_configs leaves in): a record of another is not compared
-CONFIGS_FORMAT = 1
+# of the records' "configs" (what resolved_configs leaves in): a record of another is not compared;
+# 2 added each drawn trial's "sampled" domains, a record of 1 is compared without them
+CONFIGS_FORMAT = 2
+COMPARED_FORMATS = (1, 2)
 # where a trial runs (devices, CPU and GPU shares, compilation), not what it computes
 PLACEMENT = ("device", "stage2.cpus_per_worker", "stage2.gpus_per_worker", "collect.num_gpus",
              "teachers.num_gpus", "transfer.num_gpus", "distill.compile")
 
 
-def resolved_configs(trials) -> dict[str, Any]:
+def resolved_configs(trials, domains: dict[str, Any] | None = None) -> dict[str, Any]:
     """Trial name -> its kind and its config as the caches key it (`key_dict`: settings added
-    later at their defaults and how often work saves itself left out) but PLACEMENT, as JSON
+    later at their defaults and how often work saves itself left out) but PLACEMENT, and under
+    "sampled" the `domains` (the sweep's drawn entries) of the keys Tune draws for it, as JSON
     would read it back."""
     out = {}
     for t in trials:
@@ -44,7 +49,8 @@ def resolved_configs(trials) -> dict[str, Any]:
             for key in parents:
                 section = section.get(key, {})
             section.pop(leaf, None)
-        out[t.name] = {"trial_kind": t.kind, **cfg}
+        drawn = {k: (domains or {}).get(k) for k in t.sampled}
+        out[t.name] = {"trial_kind": t.kind, **({"sampled": drawn} if drawn else {}), **cfg}
     return json.loads(json.dumps(out, default=str))
 
 
@@ -69,15 +75,16 @@ def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
 
 
 def recorded_configs(info: dict[str, Any]) -> dict[str, Any] | None:
-    """The record's trial name -> kind and config, None when it has none in this version's
-    layout (CONFIGS_FORMAT)."""
-    if info.get("configs_format") != CONFIGS_FORMAT:
+    """The record's trial name -> kind and config, None when it has none in a layout this
+    version compares (COMPARED_FORMATS)."""
+    if info.get("configs_format") not in COMPARED_FORMATS:
         return None
     return info.get("configs")
 
 
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
-                      runs: Path, resume: bool = False) -> None:
+                      runs: Path, resume: bool = False,
+                      domains: dict[str, Any] | None = None) -> None:
     """Once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the sweep file
     (with its bases and the preset) must still give the trials the sweep started with, setting
     for setting, otherwise one ConfigError naming the file and what changed: on resume, and on
@@ -85,9 +92,11 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     not rewrite, such as later epochs or trials no longer in the grid, would stay beside them).
     A resume whose record is gone once a trial has started is refused too: nothing is left to
     check against. A record written before configs were recorded, or in another CONFIGS_FORMAT,
-    is not checked."""
+    is not checked. A trial has started when any folder is in `runs`: a drawn trial's is named
+    after its draw, not after the name the record keys it by."""
+    started = runs.is_dir() and any(p.is_dir() for p in runs.iterdir())
     if info is None:
-        if resume and runs.is_dir() and any(p.is_dir() for p in runs.iterdir()):
+        if resume and started:
             raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials have "
                               f"started in {runs}; restore it, or move {info_path.parent} and "
                               f"{runs} aside to start afresh")
@@ -95,8 +104,10 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     before = recorded_configs(info)
     if before is None:
         return
-    now = resolved_configs(trials)
-    if now == before or not any((runs / name).is_dir() for name in before.keys() | now.keys()):
+    now = resolved_configs(trials, domains)
+    if info.get("configs_format") == 1:  # recorded before the drawn entries' domains
+        now = {name: {k: v for k, v in c.items() if k != "sampled"} for name, c in now.items()}
+    if now == before or not started:
         return
     parts = []
     added, removed = sorted(now.keys() - before.keys()), sorted(before.keys() - now.keys())
@@ -137,9 +148,9 @@ def differences(old: Any, new: Any, path: str = "") -> list[str]:
 
 
 def write_record(info_path: Path, path: str | Path, root: Path, storage: str, experiment: str,
-                 trials) -> None:
+                 trials, domains: dict[str, Any] | None = None) -> None:
     write_atomic_text(info_path, json.dumps(
         {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
          "experiment": experiment, "format": FORMAT, "trials": len(trials),
          "mtbrl": mtbrl_version(), "configs_format": CONFIGS_FORMAT,
-         "configs": resolved_configs(trials)}, indent=1))
+         "configs": resolved_configs(trials, domains)}, indent=1))

@@ -68,8 +68,10 @@ def main() -> None:
             if any(v != v for v in metrics.values()):
                 raise TrainingError(f"NaN loss at step {agent.steps}: {metrics}")
         train_s += time.perf_counter() - t0
-        # the evaluation reseeds torch's global stream, which training also draws from: put it
-        # back, so each point is the teacher the pipeline trains with `steps` = that point
+        # building each member's lone BCQ draws its (then overwritten) initial weights from
+        # torch's global stream, which training also draws from: put it back, so each point is
+        # the teacher the pipeline trains with `steps` = that point (evaluate_bcq's own seeding
+        # is inside fork_rng; without this the 200-step point of tasks 0,1 moved -751.0 -> -751.8)
         saved = rng_state()
         returns = []
         for j, i in enumerate(members):

@@ -76,6 +76,34 @@ def test_every_shipped_sweep_file_validates():
     assert load_sweep(REPO / "tune_configs" / "ablations.yaml").seeds == [0, 1, 2]
 
 
+def test_grids_are_a_union_and_a_transfer_point_beside_its_stage2_point_keeps_both(tmp_path):
+    """Names hash the point, not the kind: a transfer grid of the stage-2 grid's very point would
+    otherwise take its trial's place; a point two grids of one kind give is one trial."""
+    stage2, transfer = {"method": "full"}, {"kind": "transfer", "method": "full"}
+    names = []
+    for grids in ([stage2, transfer, stage2], [transfer, stage2]):
+        spec = load_sweep(write_yaml(tmp_path / "both.yaml", {**TINY, "grid": None,
+                                                              "grids": grids}))
+        trials = spec.trials()
+        assert [t.kind for t in trials] == ["stage2", "transfer"] and spec.n_trials == 2
+        assert trials[1].name == f"{trials[0].name}-transfer"
+        names.append([t.name for t in trials])
+    assert names[0] == names[1]  # whichever grid comes first
+
+
+def test_a_grid_value_written_another_way_keeps_its_trials_names(tmp_path):
+    """2 for a float setting, '3e-4' for 3.0e-4: the same settings, so the same trials (a resume
+    of the sweep finds them), and Tune's columns hold the resolved values."""
+    trials = []
+    for margins, lr in (([0.0, 2.0], 3.0e-4), ([0, 2], "3e-4")):
+        trials.append(load_sweep(write_yaml(tmp_path / "spelt.yaml", {**TINY, "grid": {
+            "distill.margin": {"grid_search": margins}, "distill.lr": lr}})).trials())
+    assert [t.name for t in trials[0]] == [t.name for t in trials[1]]
+    assert [t.params["distill.margin"] for t in trials[1]] == [0.0, 2.0]
+    assert isinstance(trials[1][1].params["distill.margin"], float)
+    assert trials[1][0].params["distill.lr"] == 3.0e-4
+
+
 def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):
     from ray.tune.search.sample import Categorical, Float, LogUniform, Uniform
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -61,10 +61,10 @@ class SweepSpec:
 
     @property
     def n_trials(self) -> int:
-        """How many trials Tune runs: every grid point of every (distribution, seed, data seed),
-        num_samples times (each drawing the sampled entries afresh)."""
-        return (len(self.distributions) * len(self.seeds) * len(self.data_seeds)
-                * len(self.points()) * self.num_samples)
+        """How many trials Tune runs: every grid point (the grids' union) of every
+        (distribution, seed, data seed), num_samples times (each drawing the sampled entries
+        afresh)."""
+        return len(self.trials())
 
     def base_config(self, distribution: str, seed: int = 0, data_seed: int = 0) -> ExperimentConfig:
         key = (distribution, seed, data_seed)
@@ -97,8 +97,11 @@ class SweepSpec:
 
     def trials(self) -> list[Trial]:
         """Every trial, its config resolved once: distributions x seeds x data seeds x grid
-        points x num_samples. Sampled entries are left to Tune (`Trial.sampled`)."""
-        out = []
+        points x num_samples. Sampled entries are left to Tune (`Trial.sampled`). Grids are a
+        union: a point two grids give is one trial; where a stage-2 grid and a transfer grid give
+        the same point (the same method and settings), the transfer trial's name ends in
+        '-transfer' (names hash the point, not the kind; one trial would take the other's place)."""
+        out: dict[str, Trial] = {}
         sampled = tuple(self.sampled())
         samples = [None] if self.num_samples == 1 else list(range(self.num_samples))
         for d in self.distributions:
@@ -108,11 +111,17 @@ class SweepSpec:
                     for p in self.points():
                         cfg = base.replace(p["overrides"], where=f"{self.where}: grid")
                         cfg = self.placed(cfg)
-                        params = {"distribution": d, "seed": s, "data_seed": ds, **p["overrides"]}
+                        params = {"distribution": d, "seed": s, "data_seed": ds,
+                                  **as_resolved(cfg, p["overrides"])}
                         for k in samples:
                             name = trial_name(cfg.distribution, cfg.method, cfg.seed, params, k)
-                            out.append(Trial(name, p["kind"], params, cfg, k, sampled))
-        return out
+                            trial = Trial(name, p["kind"], params, cfg, k, sampled)
+                            if name in out and out[name].kind != trial.kind:
+                                if trial.kind == "stage2":  # it keeps the plain name
+                                    trial, out[name] = out[name], trial
+                                trial = replace(trial, name=f"{name}-{trial.kind}")
+                            out.setdefault(trial.name, trial)
+        return list(out.values())
 
     def placed(self, cfg: ExperimentConfig) -> ExperimentConfig:
         """`cfg` with the CPUs `cpus_per_worker` gives its method (unchanged without one)."""
@@ -129,6 +138,20 @@ class SweepSpec:
             for candidate in _bounds(value):
                 for d in self.distributions:
                     self.base_config(d).replace({key: candidate}, where=f"{self.where}: grid")
+
+
+def as_resolved(cfg: ExperimentConfig, overrides: dict[str, Any]) -> dict[str, Any]:
+    """A grid point's scalar values as the config resolved them (2 for a float setting is 2.0,
+    '3e-4' is 0.0003): a trial's name hashes its point, so the same settings written another way
+    keep the name their trial started with (and Tune's columns one type each)."""
+    out = {}
+    for key, value in overrides.items():
+        resolved: Any = cfg
+        for part in key.split("."):
+            resolved = getattr(resolved, part)
+        scalar = isinstance(resolved, (bool, int, float, str)) or resolved is None
+        out[key] = resolved if scalar else value
+    return out
 
 
 def _is_sampled(value: Any) -> bool:

@@ -42,9 +42,11 @@ def started(tmp_path: Path) -> tuple[Path, Path, Path]:
     return base, sweep, info
 
 
-def refused(sweep: Path, root: Path, *flags: str) -> str:
-    """`mtbrl sweep` of `sweep` refused (exit 2): its one error line."""
-    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", "sweep", str(sweep), "--root",
+def refused(sweep: Path, root: Path, *flags: str, command: str = "sweep") -> str:
+    """`mtbrl sweep` (or `mtbrl quickstart --sweep`) of `sweep` refused (exit 2): its one error
+    line."""
+    where = [str(sweep)] if command == "sweep" else ["--sweep", str(sweep)]
+    out = subprocess.run([sys.executable, "-m", "mtbrl.cli", command, *where, "--root",
                           str(root), *flags], capture_output=True, text=True, env=ENV, timeout=120)
     assert out.returncode == 2, out.stderr[-2000:]
     line = out.stderr.strip()
@@ -72,6 +74,10 @@ def test_resume_refuses_a_sweep_whose_base_now_gives_other_settings(tmp_path):
     assert read_record(info, resume=False) == json.loads(recorded)
     assert "settings changed: stage2.epochs 3 -> 5" in refused(sweep, tmp_path / "ws")
     assert info.read_bytes() == recorded and not (tmp_path / "ws" / "runs" / "tune").exists()
+    # and a quickstart of it before its stages 0-1 (which would run under the edited settings)
+    assert "settings changed: stage2.epochs 3 -> 5" in refused(sweep, tmp_path / "ws",
+                                                               command="quickstart")
+    assert info.read_bytes() == recorded and not (tmp_path / "ws" / "data").exists()
 
 
 def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path):
@@ -105,9 +111,16 @@ def test_resume_refuses_once_a_trial_started_and_the_record_is_gone(tmp_path):
     info.unlink()
     check_same_trials(info, None, trials, "x", runs, resume=True)  # nothing started: a fresh run
     trial_dir(tmp_path / "ws", "edited", trials[0].name).mkdir(parents=True)
-    check_same_trials(info, None, trials, "x", runs)  # not a resume: nothing to continue
     with pytest.raises(ConfigError, match=r"^x: cannot resume: .*sweep\.json is gone"):
         check_same_trials(info, None, trials, "x", runs, resume=True)
+    # nor afresh: what the started trials ran with cannot be checked, and rows would mix
+    with pytest.raises(ConfigError, match=r"^x: cannot start afresh beside the trials started "
+                                          r"in .*: .*sweep\.json is gone, so their settings "
+                                          r"cannot be checked; --resume to continue them, or move"):
+        check_same_trials(info, None, trials, "x", runs)
+    with pytest.raises(ConfigError, match=r"sweep\.json records no settings this mtbrl compares"):
+        check_same_trials(info, {"format": 1}, trials, "x", runs)
+    assert "sweep.json is gone, so their settings cannot be checked" in refused(sweep, tmp_path / "ws")
     line = refused(sweep, tmp_path / "ws", "--resume")
     assert f"cannot resume: {info} is gone but trials have started in {runs}; restore it" in line
     assert line.endswith(f"or move {info.parent} and {runs} aside to start afresh"), line
@@ -134,15 +147,20 @@ def test_resume_refuses_a_drawn_entrys_changed_domain_once_a_drawn_trial_started
     (runs / f"{moved.trials()[0].name[:-len('-sample0')]}-3f2a9c1d04-sample0").mkdir(parents=True)
     with pytest.raises(ConfigError, match=r"settings changed: sampled\.distill\.margin\.uniform "
                                           r"\[0\.5, 4\.0\] -> \[0\.5, 3\.0\]\)"):
-        check_same_trials(info, record, moved.trials(), "x", runs, domains=moved.sampled())
+        check_same_trials(info, record, moved.trials(), "x", runs, True, moved.sampled())
     assert "sampled.distill.margin.uniform [0.5, 4.0] -> [0.5, 3.0]" in refused(sweep, root,
                                                                                "--resume")
     assert json.loads(info.read_text()) == record
+    # a fresh start would draw afresh: new trials beside the drawn ones' rows
+    with pytest.raises(ConfigError, match=r"cannot start afresh beside the drawn trials started in "
+                                          r".*: Tune would draw distill\.margin afresh"):
+        check_same_trials(info, record, spec.trials(), "x", runs, domains=spec.sampled())
+    check_same_trials(info, record, spec.trials(), "x", runs, resume=True, domains=spec.sampled())
     # a record from before the domains (configs_format 1) is compared without them
     older = {**record, "configs_format": 1, "configs": {
         name: {k: v for k, v in c.items() if k != "sampled"} for name, c in record["configs"].items()}}
-    check_same_trials(info, older, moved.trials(), "x", runs, domains=moved.sampled())
+    check_same_trials(info, older, moved.trials(), "x", runs, True, moved.sampled())
     write_yaml(sweep, {**TINY, "experiment": "drawn", "num_samples": 2, "grid": grid,
                        "set": {"distill.beta": 0.3}})
     with pytest.raises(ConfigError, match=r"settings changed: distill\.beta"):
-        check_same_trials(info, older, load_sweep(sweep).trials(), "x", runs)
+        check_same_trials(info, older, load_sweep(sweep).trials(), "x", runs, True)

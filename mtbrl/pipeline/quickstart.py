@@ -131,7 +131,7 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
     """The quickstart sweep end to end with a line per stage and the final table; `distribution`
     runs the same sweep on another distribution (results/EXPERIMENT-DISTRIBUTION)."""
     from mtbrl.pipeline.stages import ensure_stages
-    from mtbrl.pipeline.sweep import run_sweep, stage01_configs
+    from mtbrl.pipeline.sweep import check_recorded, run_sweep, stage01_configs
     from mtbrl.pipeline.runtime import ensure_ray
 
     sweep_file = Path(sweep_file)
@@ -140,10 +140,12 @@ def run_quickstart(root: str | Path, sweep_file: str | Path, address: str | None
                           "root or pass --sweep")
     root = Path(root).absolute()
     sweep_file, spec = distribution_sweep(sweep_file, distribution, root)
+    trials = spec.trials()
+    check_recorded(spec, root, trials, resume=True)  # an edited sweep is refused before stages 0-1
     start = time.time()
     ensure_ray(address)
     # the stage 0-1 configs the sweep's trials need (one per data seed), as run_sweep makes them
-    cfgs = list(stage01_configs(spec.trials()).values())
+    cfgs = list(stage01_configs(trials).values())
     cfg = cfgs[0]
     seeds = "" if spec.data_seeds == [0] else f", data seeds {', '.join(map(str, spec.data_seeds))}"
     print(f"[1/4] stages 0-1: SAC data collection and BCQ teachers for {cfg.distribution} "

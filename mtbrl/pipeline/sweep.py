@@ -311,6 +311,15 @@ def results_dir(root: Path, experiment: str) -> Path:
 LOCK_FILE = ".driver.lock"  # held (flock) by the one live driver of results/<experiment>
 
 
+def check_recorded(spec: SweepSpec, root: Path, trials: list[Trial], resume: bool) -> None:
+    """run_sweep's check of the trials against the record of the sweep's last start
+    (sweep_record.check_same_trials), reading only: a command that works before run_sweep
+    (the quickstart's stages 0-1) refuses first."""
+    info_path = results_dir(root, spec.experiment) / "sweep.json"
+    check_same_trials(info_path, read_record(info_path, resume), trials, spec.where,
+                      trial_dir(root, spec.experiment), resume, spec.sampled())
+
+
 def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,
               storage: str | None = None, show: bool = True) -> Path:
     """Run (or resume) the sweep of `path`; returns the results folder. Raises TrainingError
@@ -330,10 +339,8 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     info_path = out / "sweep.json"
     out.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
-        record = read_record(info_path, resume)
         trials = spec.trials()
-        check_same_trials(info_path, record, trials, spec.where,  # before anything is written
-                          trial_dir(root, spec.experiment), resume, spec.sampled())
+        check_recorded(spec, root, trials, resume)  # before anything is written
         write_record(info_path, path, root, storage, spec.experiment, trials, spec.sampled())
         ensure_ray(address)
         check_workspace(str(root))

@@ -61,13 +61,12 @@ def mtbrl_version() -> str:
 
 def read_record(info_path: Path, resume: bool) -> dict[str, Any] | None:
     """The record the sweep's last start wrote (None: none was written); on resume one of an
-    older format is refused, on a fresh start it is not compared (None)."""
+    older format is refused (its Tune state is another version's), on a fresh start it is
+    returned for check_same_trials to compare what it can."""
     if not info_path.exists():
         return None
     info = json.loads(info_path.read_text())
-    if info.get("format") != FORMAT:
-        if not resume:
-            return None
+    if info.get("format") != FORMAT and resume:
         raise MtbrlError(f"{info_path}: this sweep was started by an older mtbrl, whose Tune "
                          "state this version cannot resume; move the folder aside and run it "
                          "afresh")
@@ -90,24 +89,34 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     for setting, otherwise one ConfigError naming the file and what changed: on resume, and on
     a fresh start too, whose trials write into the same results table (rows the new settings do
     not rewrite, such as later epochs or trials no longer in the grid, would stay beside them).
-    A resume whose record is gone once a trial has started is refused too: nothing is left to
-    check against. A record written before configs were recorded, or in another CONFIGS_FORMAT,
+    Once a trial has started, a resume whose record is gone is refused too (nothing is left to
+    check against), and so is a fresh start whose record is gone or holds no configs this
+    version compares, or whose sweep draws entries (Tune would draw them afresh: new trials
+    beside the drawn ones' rows); a resume from a record written before configs were recorded
     is not checked. A trial has started when any folder is in `runs`: a drawn trial's is named
     after its draw, not after the name the record keys it by."""
-    started = runs.is_dir() and any(p.is_dir() for p in runs.iterdir())
-    if info is None:
-        if resume and started:
-            raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials have "
-                              f"started in {runs}; restore it, or move {info_path.parent} and "
-                              f"{runs} aside to start afresh")
-        return
-    before = recorded_configs(info)
+    if not (runs.is_dir() and any(p.is_dir() for p in runs.iterdir())):
+        return  # nothing started: nothing to mix
+    aside = f"move {info_path.parent} and {runs} aside to start afresh"
+    before = None if info is None else recorded_configs(info)
+    if info is None and resume:
+        raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials have "
+                          f"started in {runs}; restore it, or {aside}")
+    if not resume and before is None:
+        what = "is gone" if info is None else "records no settings this mtbrl compares"
+        raise ConfigError(f"{where}: cannot start afresh beside the trials started in {runs}: "
+                          f"{info_path} {what}, so their settings cannot be checked; --resume "
+                          f"to continue them, or {aside}")
+    if not resume and domains:
+        raise ConfigError(f"{where}: cannot start afresh beside the drawn trials started in "
+                          f"{runs}: Tune would draw {', '.join(sorted(domains))} afresh; "
+                          f"--resume to continue them, or {aside}")
     if before is None:
         return
     now = resolved_configs(trials, domains)
     if info.get("configs_format") == 1:  # recorded before the drawn entries' domains
         now = {name: {k: v for k, v in c.items() if k != "sampled"} for name, c in now.items()}
-    if now == before or not started:
+    if now == before:
         return
     parts = []
     added, removed = sorted(now.keys() - before.keys()), sorted(before.keys() - now.keys())
@@ -128,7 +137,7 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
         parts.append(f"recorded by mtbrl {version}, this is {this}: presets may differ")
     raise ConfigError(f"{where}: no longer gives the trials {info_path} was started with "
                       f"({'; '.join(parts)}); restore the file, its bases or that mtbrl to resume, "
-                      f"or move {info_path.parent} and {runs} aside to start afresh")
+                      f"or {aside}")
 
 
 def differences(old: Any, new: Any, path: str = "") -> list[str]:

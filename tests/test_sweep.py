@@ -102,6 +102,11 @@ def test_a_grid_value_written_another_way_keeps_its_trials_names(tmp_path):
     assert [t.params["distill.margin"] for t in trials[1]] == [0.0, 2.0]
     assert isinstance(trials[1][1].params["distill.margin"], float)
     assert trials[1][0].params["distill.lr"] == 3.0e-4
+    # a point's values are the grid's, not what the sweep-level placement makes of them
+    placed = load_sweep(write_yaml(tmp_path / "placed.yaml", {**TINY, "cpus_per_worker": 2,
+                                                              "grid": {"stage2.cpus_per_worker": {
+                                                                  "grid_search": [1, 2]}}})).trials()
+    assert [t.params["stage2.cpus_per_worker"] for t in placed] == [1, 2]
 
 
 def test_grid_syntax_maps_onto_tune_search_spaces(tmp_path):

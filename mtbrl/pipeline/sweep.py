@@ -110,9 +110,9 @@ class SweepSpec:
                     base = self.base_config(d, s, ds)
                     for p in self.points():
                         cfg = base.replace(p["overrides"], where=f"{self.where}: grid")
-                        cfg = self.placed(cfg)
                         params = {"distribution": d, "seed": s, "data_seed": ds,
-                                  **as_resolved(cfg, p["overrides"])}
+                                  **as_resolved(cfg, p["overrides"])}  # before placement
+                        cfg = self.placed(cfg)
                         for k in samples:
                             name = trial_name(cfg.distribution, cfg.method, cfg.seed, params, k)
                             trial = Trial(name, p["kind"], params, cfg, k, sampled)

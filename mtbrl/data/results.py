@@ -112,13 +112,19 @@ def results_schema(params: Iterable[str] = ()) -> pa.Schema:
     return pa.schema(IDENTITY + keys + BODY)
 
 
+def setting_value(cfg, key: str) -> Any:
+    """The value of the dotted key `key` in `cfg`, as the config holds it."""
+    value = cfg
+    for part in key.split("."):
+        value = getattr(value, part)
+    return value
+
+
 def setting_values(cfg, keys: Sequence[str]) -> dict[str, Any]:
     """The value of each dotted key in `cfg` as its column holds it (lists/tuples as JSON)."""
     out = {}
     for key in keys:
-        value = cfg
-        for part in key.split("."):
-            value = getattr(value, part)
+        value = setting_value(cfg, key)
         if is_dataclass(value) or isinstance(value, (list, tuple, dict)):
             from mtbrl.config import to_dict
 

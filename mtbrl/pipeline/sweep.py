@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from mtbrl.config import PRESETS, ExperimentConfig, key_dict, load_preset, stable_hash
+from mtbrl.data.results import setting_value
 from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
@@ -146,9 +147,7 @@ def as_resolved(cfg: ExperimentConfig, overrides: dict[str, Any]) -> dict[str, A
     keep the name their trial started with (and Tune's columns one type each)."""
     out = {}
     for key, value in overrides.items():
-        resolved: Any = cfg
-        for part in key.split("."):
-            resolved = getattr(resolved, part)
+        resolved = setting_value(cfg, key)
         scalar = isinstance(resolved, (bool, int, float, str)) or resolved is None
         out[key] = resolved if scalar else value
     return out

@@ -157,6 +157,10 @@ class DistillConfig:
     compile: bool = False  # torch.compile the step's networks: faster steps, minutes to compile
     init: Init = "torch"  # q_phi and the students Q_D, G_D, xi_D
     standardise: bool = False  # inputs standardised by the data's statistics (not the official code's)
+    # the z of G_D and xi_D in Eq. 15-16 and of every head when acting (Alg. 5): a posterior sample
+    # (the paper and code) or the posterior mean ("mean": not the paper's; Q_D and the encoder still
+    # train on the sample), so G_D is fitted at the z it acts with (docs/benchmarks.md)
+    policy_z: Literal["sample", "mean"] = "sample"
 
 
 @dataclass(frozen=True)

@@ -205,7 +205,8 @@ class MBMLDistill(Stage2Base):
         return chosen, triplet, {}
 
     def _distillation_losses(self, posterior: Gaussian) -> dict[str, torch.Tensor]:
-        """Eq. 14-16 per local task (K_l,): z into Q_D, stop-gradient z into G_D and xi_D."""
+        """Eq. 14-16 per local task (K_l,): z into Q_D, stop-gradient z into G_D and xi_D (with
+        `policy_z: mean` the posterior mean there, the noise still drawn: the same streams)."""
         cfg, kl_ = self.cfg, len(self.local)
         n = cfg.batch_size
         b = self.streams.sample(n)
@@ -217,10 +218,11 @@ class MBMLDistill(Stage2Base):
         with torch.no_grad():
             q_t, a_hat, xi_t = self.teachers.targets(obs, act, nu)
         zz = z[:, None].expand(kl_, n, -1)
+        zp = zz if cfg.policy_z == "sample" else posterior.mean[:, None].expand(kl_, n, -1)
         s = self.students
         q_s = s.value(obs, act, zz)
-        g_s = s.generate(obs, nu, zz.detach())
-        xi_s = s.perturbation(obs, a_hat, zz.detach())
+        g_s = s.generate(obs, nu, zp.detach())
+        xi_s = s.perturbation(obs, a_hat, zp.detach())
         return {"q": (q_t - q_s).float().square().mean(dim=(1, 2)),
                 "g": (a_hat - g_s).float().square().sum(-1).mean(-1),
                 "xi": (xi_t - xi_s).float().square().sum(-1).mean(-1)}

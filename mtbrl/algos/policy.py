@@ -75,10 +75,21 @@ class Students(EncoderPolicy):
         self.q = MLP(obs_dim + act_dim + latent, cfg.q_hidden, 1, cfg.init, device=device)
         self.g = MLP(obs_dim + nu_dim + latent, cfg.g_hidden, act_dim, cfg.init, device=device)
         self.xi = MLP(obs_dim + act_dim + latent, cfg.xi_hidden, act_dim, cfg.init, device=device)
+        self.policy_z = cfg.policy_z
 
     def __setstate__(self, state: dict) -> None:
         super().__setstate__(state)
         identity_where_missing(self, "obs_inputs")
+        self.__dict__.setdefault("policy_z", "sample")  # pickled before the setting
+
+    @torch.no_grad()
+    def infer(self, context: torch.Tensor) -> Gaussian:
+        """The prior or posterior (EncoderPolicy.infer); with `policy_z: mean` collapsed onto its
+        mean (variance 0), so every draw of Alg. 5 is the mean: z = 0 before any context."""
+        posterior = super().infer(context)
+        if self.policy_z == "mean":
+            return Gaussian(posterior.mean, torch.zeros_like(posterior.var))
+        return posterior
 
     def raw_value_net(self) -> MLP:
         """A copy of Q_D's MLP that reads raw (s, a, z): the standardisation folded in."""

@@ -160,7 +160,7 @@ class DistillConfig:
     # the z of G_D and xi_D in Eq. 15-16 and of every head when acting (Alg. 5): a posterior sample
     # (the paper and code) or the posterior mean ("mean": not the paper's; Q_D and the encoder still
     # train on the sample), so G_D is fitted at the z it acts with (docs/benchmarks.md)
-    policy_z: Literal["sample", "mean"] = "sample"
+    policy_z: Literal["sample", "mean"] = field(default="sample", metadata=LATER)
 
 
 @dataclass(frozen=True)

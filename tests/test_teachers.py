@@ -92,7 +92,7 @@ def test_killed_teacher_resumes_from_its_checkpoint(tiny_data, tmp_path, tiny_cf
 
 def test_a_setting_added_later_keeps_the_keys_of_what_was_made_before_it():
     """The teachers' artifact keys and a run's config hash of the quickstart preset, as they were
-    before `vae_precision` existed (2026-12-18): a new setting at its default (configio.LATER)
+    before `vae_precision` existed (2026-12-18; `distill.policy_z`: 2026-12-24): a new setting at its default (configio.LATER)
     leaves them where they were, so workspaces keep their teachers and trials; set, it moves them."""
     from mtbrl.config import load_preset
     from mtbrl.pipeline.teachers import component_keys
@@ -108,6 +108,7 @@ def test_a_setting_added_later_keeps_the_keys_of_what_was_made_before_it():
     bf16 = cfg.replace({"teachers.bcq.vae_precision": "bf16", "contextual_bcq.vae_precision": "bf16"})
     assert component_keys(bf16.teachers, "f" * 64, 0, "HalfCheetahVel", group)["bcq"] != "9591983fdb781581"
     assert bf16.section_hash(*sections) != "327158cbd921e902"
+    assert cfg.replace({"distill.policy_z": "mean"}).section_hash(*sections) != "327158cbd921e902"
 
 
 def test_select_best_by_online_return_keeps_each_members_best_evaluated_state(tiny_data, tmp_path,

@@ -91,7 +91,10 @@ def test_resume_names_added_and_gone_trials_and_takes_what_does_not_mix(tmp_path
     moved = load_sweep(sweep).trials()
     check_same_trials(info, record, moved, "x", runs)  # no trial started yet: nothing to mix
     trial_dir(tmp_path / "ws", "edited", trials[0].name).mkdir(parents=True)
-    with pytest.raises(ConfigError, match=r"4 trials added: .*seed1.*; 4 trials gone: .*seed0"):
+    # each named with the values its hash stands for (the gone ones' from the record)
+    with pytest.raises(ConfigError, match=r"4 trials added: \S+-seed1-\S+ \(seed=1 data_seed=0 "
+                                          r"distill\.margin=\S+ method=\w+\), .*; 4 trials gone: "
+                                          r"\S+-seed0-\S+ \(seed=0 data_seed=0 distill\.margin"):
         check_same_trials(info, record, moved, "edited.yaml", runs)
     # where a trial runs is not what it computes: another machine may resume it on more CPUs
     write_yaml(sweep, {"base": "base.yaml", "seeds": [0], "cpus_per_worker": 2,
@@ -164,3 +167,49 @@ def test_resume_refuses_a_drawn_entrys_changed_domain_once_a_drawn_trial_started
                        "set": {"distill.beta": 0.3}})
     with pytest.raises(ConfigError, match=r"settings changed: distill\.beta"):
         check_same_trials(info, older, load_sweep(sweep).trials(), "x", runs, True)
+
+
+def test_rows_in_the_results_table_count_as_started_when_the_run_folders_are_gone(tmp_path):
+    """A trial's rows stay in results/<experiment>/metrics.parquet after runs/sweeps/<experiment>
+    is deleted: a fresh start or resume under other settings would write beside them."""
+    base, sweep, info = started(tmp_path)
+    record, runs = json.loads(info.read_text()), trial_dir(tmp_path / "ws", "edited")
+    table = info.parent / "metrics.parquet"
+    write_yaml(base, {**TINY, "experiment": "base_run", "set": {"stage2.epochs": 5}})
+    edited = load_sweep(sweep).trials()
+    (table / next(iter(record["configs"]))).mkdir(parents=True)  # a trial's folder, no part
+    check_same_trials(info, record, edited, "x", runs, table=table)  # no rows yet: nothing to mix
+    (table / next(iter(record["configs"])) / "part-0-2.parquet").write_bytes(b"rows")
+    assert not runs.exists()
+    with pytest.raises(ConfigError, match=r"settings changed: stage2\.epochs 3 -> 5"):
+        check_same_trials(info, record, edited, "x", runs, table=table)
+    with pytest.raises(ConfigError, match=rf"cannot resume: .*sweep\.json is gone but trials have "
+                                          rf"started in {table}; restore it"):
+        check_same_trials(info, None, edited, "x", runs, resume=True, table=table)
+    assert "settings changed: stage2.epochs 3 -> 5" in refused(sweep, tmp_path / "ws")
+    assert "settings changed: stage2.epochs 3 -> 5" in refused(sweep, tmp_path / "ws", "--resume")
+    assert not (tmp_path / "ws" / "runs").exists()
+
+
+def test_the_record_keeps_the_mtbrl_that_started_the_trials(tmp_path):
+    """Each start rewrites sweep.json ("mtbrl": the version that resolved its configs now); once
+    trials have started, "started_by" stays the version of the start they go back to."""
+    from mtbrl.pipeline.sweep import check_recorded
+    from mtbrl.pipeline.sweep_record import mtbrl_version
+
+    _, sweep, info = started(tmp_path)
+    root, spec = tmp_path / "ws", load_sweep(sweep)
+    first = json.loads(info.read_text())
+    assert first["started_by"] == first["mtbrl"] == mtbrl_version()
+    assert check_recorded(spec, root, spec.trials(), resume=True) is None  # nothing started
+    trial_dir(root, "edited", spec.trials()[0].name).mkdir(parents=True)
+    older = {**first, "mtbrl": "0.0.1 (1234567)"}  # started by an older mtbrl, before the key
+    del older["started_by"]
+    info.write_text(json.dumps(older))
+    previous = check_recorded(spec, root, spec.trials(), resume=True)
+    assert previous == older
+    write_record(info, sweep, root, first["storage"], spec.experiment, spec.trials(), None, previous)
+    again = json.loads(info.read_text())
+    assert again["mtbrl"] == mtbrl_version() and again["started_by"] == "0.0.1 (1234567)"
+    write_record(info, sweep, root, first["storage"], spec.experiment, spec.trials(), None, again)
+    assert json.loads(info.read_text())["started_by"] == "0.0.1 (1234567)"

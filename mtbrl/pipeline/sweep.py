@@ -18,7 +18,7 @@ from mtbrl.data.results import setting_value
 from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
-from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record
+from mtbrl.pipeline.sweep_record import check_same_trials, read_record, started_in, write_record
 from mtbrl.pipeline.trials import Plan, Trial, trial_dir, trial_name
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
@@ -308,15 +308,19 @@ def results_dir(root: Path, experiment: str) -> Path:
 
 
 LOCK_FILE = ".driver.lock"  # held (flock) by the one live driver of results/<experiment>
+TABLE = "metrics.parquet"  # results/<experiment>/: the sweep's results table (parts per trial)
 
 
-def check_recorded(spec: SweepSpec, root: Path, trials: list[Trial], resume: bool) -> None:
+def check_recorded(spec: SweepSpec, root: Path, trials: list[Trial], resume: bool) -> dict | None:
     """run_sweep's check of the trials against the record of the sweep's last start
     (sweep_record.check_same_trials), reading only: a command that works before run_sweep
-    (the quickstart's stages 0-1) refuses first."""
-    info_path = results_dir(root, spec.experiment) / "sweep.json"
-    check_same_trials(info_path, read_record(info_path, resume), trials, spec.where,
-                      trial_dir(root, spec.experiment), resume, spec.sampled())
+    (the quickstart's stages 0-1) refuses first. Returns that record where trials have
+    started (they continue under it), else None."""
+    out, runs = results_dir(root, spec.experiment), trial_dir(root, spec.experiment)
+    info_path = out / "sweep.json"
+    info = read_record(info_path, resume)
+    check_same_trials(info_path, info, trials, spec.where, runs, resume, spec.sampled(), out / TABLE)
+    return info if started_in(runs, out / TABLE) else None
 
 
 def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,
@@ -339,8 +343,9 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     out.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
         trials = spec.trials()
-        check_recorded(spec, root, trials, resume)  # before anything is written
-        write_record(info_path, path, root, storage, spec.experiment, trials, spec.sampled())
+        previous = check_recorded(spec, root, trials, resume)  # before anything is written
+        write_record(info_path, path, root, storage, spec.experiment, trials, spec.sampled(),
+                     previous)
         ensure_ray(address)
         check_workspace(str(root))
         made = {key: ensure_stages(cfg, root, show=show)
@@ -354,7 +359,7 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
         first = trials[0].cfg  # an in-process trial holds its stage-2 worker's GPU share
         gpus = gpu_request(first.stage2.gpus_per_worker, first.device,
                            "stage2.gpus_per_worker") if spec.runs_in_process else 0.0
-        plan = Plan(spec.experiment, str(root), str(out / "metrics.parquet"),
+        plan = Plan(spec.experiment, str(root), str(out / TABLE),
                     {t.name: t for t in trials}, spec.settings(), spec.runs_in_process,
                     spec.workers_per_trial, spec.children_per_trial, times, gpus)
         results.prepare(plan.table)

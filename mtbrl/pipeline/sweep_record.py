@@ -10,7 +10,7 @@ loguniform) are recorded as their domains: a trial's config holds only the prese
 and its run folder is named after what was drawn.
 Settings that say where a trial runs, not what it computes (PLACEMENT), are not compared: a
 sweep resumed on another machine may change them. Until a trial has started (its run folder
-exists) any change is taken: nothing would be mixed."""
+exists, or its rows are in the results table) any change is taken: nothing would be mixed."""
 
 from __future__ import annotations
 
@@ -81,9 +81,20 @@ def recorded_configs(info: dict[str, Any]) -> dict[str, Any] | None:
     return info.get("configs")
 
 
+def started_in(runs: Path, table: Path | None = None) -> Path | None:
+    """Where the sweep's trials are seen to have started: `runs` (runs/sweeps/<experiment>) when
+    a run folder is in it, else the results `table` when it holds rows (run folders deleted, the
+    table kept), else None."""
+    if runs.is_dir() and any(p.is_dir() for p in runs.iterdir()):
+        return runs
+    if table is not None and (table.is_file() or any(p.is_file() for p in table.rglob("*"))):
+        return table
+    return None
+
+
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
                       runs: Path, resume: bool = False,
-                      domains: dict[str, Any] | None = None) -> None:
+                      domains: dict[str, Any] | None = None, table: Path | None = None) -> None:
     """Once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the sweep file
     (with its bases and the preset) must still give the trials the sweep started with, setting
     for setting, otherwise one ConfigError naming the file and what changed: on resume, and on
@@ -93,23 +104,25 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     check against), and so is a fresh start whose record is gone or holds no configs this
     version compares, or whose sweep draws entries (Tune would draw them afresh: new trials
     beside the drawn ones' rows); a resume from a record written before configs were recorded
-    is not checked. A trial has started when any folder is in `runs`: a drawn trial's is named
-    after its draw, not after the name the record keys it by."""
-    if not (runs.is_dir() and any(p.is_dir() for p in runs.iterdir())):
+    is not checked. A trial has started when any folder is in `runs` (a drawn trial's is named
+    after its draw, not after the name the record keys it by) or the results `table` has rows
+    (`started_in`)."""
+    seen = started_in(runs, table)
+    if seen is None:
         return  # nothing started: nothing to mix
     aside = f"move {info_path.parent} and {runs} aside to start afresh"
     before = None if info is None else recorded_configs(info)
     if info is None and resume:
         raise ConfigError(f"{where}: cannot resume: {info_path} is gone but trials have "
-                          f"started in {runs}; restore it, or {aside}")
+                          f"started in {seen}; restore it, or {aside}")
     if not resume and before is None:
         what = "is gone" if info is None else "records no settings this mtbrl compares"
-        raise ConfigError(f"{where}: cannot start afresh beside the trials started in {runs}: "
+        raise ConfigError(f"{where}: cannot start afresh beside the trials started in {seen}: "
                           f"{info_path} {what}, so their settings cannot be checked; --resume "
                           f"to continue them, or {aside}")
     if not resume and domains:
         raise ConfigError(f"{where}: cannot start afresh beside the drawn trials started in "
-                          f"{runs}: Tune would draw {', '.join(sorted(domains))} afresh; "
+                          f"{seen}: Tune would draw {', '.join(sorted(domains))} afresh; "
                           f"--resume to continue them, or {aside}")
     if before is None:
         return
@@ -120,9 +133,11 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
         return
     parts = []
     added, removed = sorted(now.keys() - before.keys()), sorted(before.keys() - now.keys())
+    params = {**info.get("params", {}), **{t.name: t.params for t in trials}}
     for label, names in (("added", added), ("gone", removed)):
         if names:
-            parts.append(f"{len(names)} trials {label}: {', '.join(names[:3])}"
+            parts.append(f"{len(names)} trials {label}: "
+                         + ", ".join(_named(n, params.get(n)) for n in names[:3])
                          + (" ..." if len(names) > 3 else ""))
     changes: list[str] = []
     for name in sorted(now.keys() & before.keys()):
@@ -138,6 +153,13 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     raise ConfigError(f"{where}: no longer gives the trials {info_path} was started with "
                       f"({'; '.join(parts)}); restore the file, its bases or that mtbrl to resume, "
                       f"or {aside}")
+
+
+def _named(name: str, params: dict | None) -> str:
+    """A trial's name and, where known, the values its hash stands for."""
+    if not params:
+        return name
+    return f"{name} ({' '.join(f'{k}={v}' for k, v in params.items() if k != 'distribution')})"
 
 
 def differences(old: Any, new: Any, path: str = "") -> list[str]:
@@ -157,9 +179,17 @@ def differences(old: Any, new: Any, path: str = "") -> list[str]:
 
 
 def write_record(info_path: Path, path: str | Path, root: Path, storage: str, experiment: str,
-                 trials, domains: dict[str, Any] | None = None) -> None:
+                 trials, domains: dict[str, Any] | None = None,
+                 previous: dict[str, Any] | None = None) -> None:
+    """sweep.json at a start: "mtbrl" is the version that resolved the configs now, "started_by"
+    the one whose start the trials go back to (kept from `previous`, the record of a sweep whose
+    trials have started and passed check_same_trials; records before it: its "mtbrl")."""
+    this = mtbrl_version()
+    first = (previous or {}).get("started_by") or (previous or {}).get("mtbrl") or this
     write_atomic_text(info_path, json.dumps(
         {"path": str(Path(path).absolute()), "root": str(root), "storage": storage,
          "experiment": experiment, "format": FORMAT, "trials": len(trials),
-         "mtbrl": mtbrl_version(), "configs_format": CONFIGS_FORMAT,
-         "configs": resolved_configs(trials, domains)}, indent=1))
+         "mtbrl": this, "started_by": first, "configs_format": CONFIGS_FORMAT,
+         "configs": resolved_configs(trials, domains),
+         "params": json.loads(json.dumps({t.name: t.params for t in trials}, default=str))},
+        indent=1))

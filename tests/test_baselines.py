@@ -259,6 +259,38 @@ def test_precision_auto_is_bf16_only_where_the_device_multiplies_bf16_natively(m
         dev.resolve_precision("half", cpu)
 
 
+def test_a_resume_keeps_the_precision_its_checkpoint_ran_with(monkeypatch, tmp_path):
+    """"auto" is resolved where a run starts (bf16 on a bf16-native device); a checkpoint holds
+    what it resolved to, so a resume where "auto" resolves otherwise continues with the
+    checkpoint's numerics: the distillation step's autocast and BCQ's (Contextual BCQ's) VAE."""
+    from mtbrl.nets import device as dev
+
+    def resumed(build, state, native):
+        monkeypatch.setattr(dev, "native_bf16", lambda d, n=native: n)
+        algo = build()
+        torch.save(state, tmp_path / "state.pt")
+        algo.load_state_dict(torch.load(tmp_path / "state.pt", weights_only=True))
+        return algo
+
+    for build, where in ((lambda: distill(precision="auto"), lambda a: a.precision),
+                         (lambda: contextual(vae_precision="auto"), lambda a: a.bcq.vae.precision)):
+        for native, ran in ((True, "bf16"), (False, "fp32")):
+            monkeypatch.setattr(dev, "native_bf16", lambda d, n=native: n)
+            started = build()
+            started.train_step()
+            assert where(started) == ran
+            state = copy.deepcopy(started.state_dict())
+            torch.manual_seed(1)
+            going_on = started.train_step()  # the run as it went on where it started
+            moved = resumed(build, state, not native)  # resumed where "auto" is the other
+            assert where(moved) == ran
+            torch.manual_seed(1)
+            assert moved.train_step() == going_on
+    older = {k: v for k, v in state.items() if k != "bcq"}  # a checkpoint before the key
+    older["bcq"] = {k: v for k, v in state["bcq"].items() if k != "vae_precision"}
+    assert resumed(lambda: contextual(vae_precision="auto"), older, True).bcq.vae.precision == "bf16"
+
+
 def test_vae_precision_bf16_runs_the_vae_in_bf16_and_only_the_vae():
     """`contextual_bcq.vae_precision: bf16` reaches Contextual BCQ's VAE: its outputs stay fp32 and
     near the fp32 VAE's with the same weights, but are computed in bf16 (they differ); the critics

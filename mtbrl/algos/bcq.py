@@ -165,13 +165,17 @@ class BCQ:
 
     def state_dict(self, optimisers: bool = True) -> dict:
         names = NETWORKS + (OPTIMISERS if optimisers else ())
-        return {**{n: getattr(self, n).state_dict() for n in names}, "steps": self.steps}
+        return {**{n: getattr(self, n).state_dict() for n in names}, "steps": self.steps,
+                "vae_precision": self.vae.precision}
 
     def load_state_dict(self, state: dict) -> None:
-        """Networks always; optimisers when the state has them (a finished artifact has not)."""
+        """Networks always; optimisers when the state has them (a finished artifact has not).
+        The VAE's precision is the state's as it ran ("auto" resolved where it was written), so a
+        resume on hardware that resolves "auto" otherwise continues with the same numerics."""
         for name in NETWORKS + tuple(o for o in OPTIMISERS if o in state):
             getattr(self, name).load_state_dict(state[name])
         self.steps = int(state["steps"])
+        self.vae.precision = state.get("vae_precision", self.vae.precision)  # older: as built
 
     def member_state(self, m: int) -> dict:
         """Member m's networks as the state of a lone (1-member) BCQ."""
@@ -181,4 +185,5 @@ class BCQ:
 
         return {"actor": part(self.actor, False), "actor_target": part(self.actor_target, False),
                 "critic": part(self.critic, True), "critic_target": part(self.critic_target, True),
-                "vae": part(self.vae, False), "steps": self.steps}
+                "vae": part(self.vae, False), "steps": self.steps,
+                "vae_precision": self.vae.precision}

@@ -29,7 +29,7 @@ from mtbrl.config import DistillConfig
 from mtbrl.data import MultiTaskBatch
 from mtbrl.methods import DISTILL_VARIANTS
 from mtbrl.nets import (EnsembleMLP, Gaussian, adam, autocast, concat_ensembles,
-                        kl_standard_normal, module_device, product_of_gaussians)
+                        kl_standard_normal, module_device, product_of_gaussians, resolve_precision)
 
 VARIANTS = tuple(DISTILL_VARIANTS)
 # train_step's metrics "accepted_frac_task_<i>": the fraction of the other tasks' context transitions
@@ -78,6 +78,8 @@ class MBMLDistill(Stage2Base):
         self.mine = torch.tensor(self.local, device=self.device)
         self.fit_standardisers(students.encoder, students.obs_inputs)
         self.opt = adam(students.parameters(), cfg.lr)
+        # "auto" resolved once, here; a checkpoint's own precision replaces it (load_state_dict)
+        self.precision = resolve_precision(cfg.precision, self.device)
         if cfg.compile:
             self._compile()
 
@@ -103,6 +105,15 @@ class MBMLDistill(Stage2Base):
     def _stateful(self) -> dict:
         return {"students": self.students, "opt": self.opt}
 
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "precision": self.precision}
+
+    def load_state_dict(self, state: dict) -> None:
+        """As Stage2Base's, and the step's precision as the checkpoint's run had it: a resume
+        where "auto" resolves otherwise (bf16-native or not) continues with the same numerics."""
+        super().load_state_dict(state)
+        self.precision = state.get("precision", self.precision)  # older checkpoints: as resolved
+
     def _gathered_context(self, n: int, sets: int = 1) -> torch.Tensor:
         """Every task's context sets, (K, sets, n, D): sampled by the task's owner, then gathered."""
         own = self.streams.sample(n * sets).context().reshape(len(self.local), sets, n, -1)
@@ -112,7 +123,7 @@ class MBMLDistill(Stage2Base):
     def train_step(self, apply: bool = True) -> dict[str, float]:
         """One gradient step on every local task; with apply=False the gradients stay in .grad."""
         cfg, spec = self.cfg, self.spec
-        with autocast(self.device, cfg.precision):
+        with autocast(self.device, self.precision):
             if spec.triplet == "hardest_pair":
                 posterior, triplet, extra = self._candidate_contexts()
             elif not spec.relabelling:

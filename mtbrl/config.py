@@ -161,6 +161,9 @@ class DistillConfig:
     # (the paper and code) or the posterior mean ("mean": not the paper's; Q_D and the encoder still
     # train on the sample), so G_D is fitted at the z it acts with (docs/benchmarks.md)
     policy_z: Literal["sample", "mean"] = field(default="sample", metadata=LATER)
+    # the learning rate over the run's stage2.epochs x steps_per_epoch steps: constant (the paper
+    # and code) or a cosine from `lr` down to 0 at the last step (not the paper's)
+    lr_schedule: Literal["constant", "cosine"] = field(default="constant", metadata=LATER)
 
 
 @dataclass(frozen=True)

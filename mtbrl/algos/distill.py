@@ -15,6 +15,7 @@ any split of the tasks over workers computes the same gradients (algos/base.py, 
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 
 import torch
@@ -35,6 +36,11 @@ VARIANTS = tuple(DISTILL_VARIANTS)
 # train_step's metrics "accepted_frac_task_<i>": the fraction of the other tasks' context transitions
 # that task i's ensembles accepted this step (the official num_selected_trans_other_tasks / their number)
 ACCEPTED_PER_TASK = "accepted_frac_task_"
+
+
+def cosine_lr(lr: float, step: int, total: int) -> float:
+    """The cosine schedule's rate at 0-based `step` of `total`: `lr` at step 0, 0 at `total`."""
+    return 0.5 * lr * (1.0 + math.cos(math.pi * min(step, total) / total))
 
 
 class TeacherStack(nn.Module):
@@ -64,9 +70,12 @@ class MBMLDistill(Stage2Base):
 
     def __init__(self, students: Students, teachers: TeacherStack, batches: MultiTaskBatch,
                  cfg: DistillConfig, variant: str, seed: int, relabeller: Relabeller | None = None,
-                 parallel: DataParallel | None = None):
+                 parallel: DataParallel | None = None, total_steps: int | None = None):
         if variant not in DISTILL_VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if cfg.lr_schedule == "cosine" and not total_steps:
+            raise ValueError("lr_schedule 'cosine' needs the run's total_steps")
+        self.total_steps = total_steps
         self.spec = DISTILL_VARIANTS[variant]
         if self.spec.relabelling and relabeller is None:
             raise ValueError(f"variant {variant!r} needs the reward ensembles (a Relabeller)")
@@ -143,6 +152,9 @@ class MBMLDistill(Stage2Base):
         # `total` is this worker's share of the global loss
         self.parallel.backward(total, self.students.parameters(), self.parallel.sum_scale)
         if apply:
+            if cfg.lr_schedule == "cosine":  # a function of the step count: a resume goes on
+                for group in self.opt.param_groups:
+                    group["lr"] = cosine_lr(cfg.lr, self.steps, self.total_steps)
             self.opt.step()
             self.steps += 1
         metrics = {"loss": total.item(), "q_loss": losses["q"].mean().item(),

@@ -119,7 +119,8 @@ def _distill(x: Stage2Inputs) -> MBMLDistill:
     students = Students(spec.obs_dim, spec.act_dim, spec.max_action, cfg.distill,
                         phi=cfg.teachers.bcq.phi, device=x.device)
     return MBMLDistill(students, teachers, x.batches, cfg.distill, cfg.method, cfg.seed,
-                       relabeller=relabeller, parallel=x.parallel)
+                       relabeller=relabeller, parallel=x.parallel,
+                       total_steps=cfg.stage2.epochs * cfg.stage2.steps_per_epoch)
 
 
 @builds("contextual_bcq")

@@ -1,5 +1,7 @@
-"""`distill.policy_z`: which z the students' G_D and xi_D are fitted at (Eq. 15-16) and every
-head acts with (Alg. 5): a posterior sample (the paper's) or the posterior mean."""
+"""Options of the distillation that depart from the paper: `distill.policy_z`, which z the
+students' G_D and xi_D are fitted at (Eq. 15-16) and every head acts with (Alg. 5), a posterior
+sample (the paper's) or the posterior mean; `distill.lr_schedule`, a constant rate (the paper's)
+or a cosine over the run's steps."""
 
 from __future__ import annotations
 
@@ -8,8 +10,9 @@ import torch
 
 from test_standardise import ACT, OBS, full_model
 
-from mtbrl.config import DistillConfig
+from mtbrl.algos.distill import cosine_lr
 from mtbrl.algos.policy import Students
+from mtbrl.config import DistillConfig
 
 
 def heads_inputs(policy_z: str):
@@ -75,3 +78,43 @@ def test_students_pickled_before_the_setting_act_with_the_sample():
     del students.__dict__["policy_z"]
     students.__setstate__(students.__dict__.copy())
     assert students.policy_z == "sample" and students.infer(torch.zeros(0, 0)).var.min() == 1
+
+
+def scheduled(schedule: str, total: int | None = 4):
+    algo = full_model(standardise=False)
+    cfg = DistillConfig(**{**algo.cfg.__dict__, "lr_schedule": schedule})
+    algo.cfg, algo.total_steps = cfg, total
+    return algo
+
+
+def test_the_cosine_schedule_runs_from_lr_to_zero_over_the_run_and_resumes_exactly(tmp_path):
+    lr = full_model(standardise=False).cfg.lr
+    assert [cosine_lr(lr, t, 4) for t in (0, 2, 4)] == [lr, pytest.approx(lr / 2), 0.0]
+    straight, rates = scheduled("cosine"), []
+    for _ in range(4):
+        straight.train_step()
+        rates.append(straight.opt.param_groups[0]["lr"])
+    assert rates == pytest.approx([cosine_lr(lr, t, 4) for t in range(4)])
+    assert rates[0] == lr and rates[-1] < 0.15 * lr
+    first = scheduled("cosine")
+    for _ in range(2):
+        first.train_step()
+    torch.save(first.state_dict(), tmp_path / "state.pt")
+    resumed = scheduled("cosine")
+    resumed.load_state_dict(torch.load(tmp_path / "state.pt", weights_only=True))
+    for _ in range(2):
+        resumed.train_step()
+    for p, q in zip(straight.model.parameters(), resumed.model.parameters()):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    constant = scheduled("constant", None)
+    for _ in range(2):
+        constant.train_step()
+    assert constant.opt.param_groups[0]["lr"] == lr
+
+
+def test_the_cosine_schedule_needs_the_runs_length():
+    algo = full_model(standardise=False)
+    cfg = DistillConfig(**{**algo.cfg.__dict__, "lr_schedule": "cosine"})
+    with pytest.raises(ValueError, match="lr_schedule 'cosine' needs the run's total_steps"):
+        type(algo)(algo.students, algo.teachers, algo.batches, cfg, "full", seed=0,
+                   relabeller=algo.relabeller)

@@ -6,6 +6,8 @@
 # constant rate, and a G_D fitted at the posterior mean of z had the same error
 # (quickstart_halfcheetahvel_12k_data_seed2_zmean.yaml), so it is not z's noise.
 # The full model only, on one core.
+# On the EPYC (2026-12-24): G_D's error a quarter lower (0.041-0.061), one training task failing
+# instead of three, but the full model -487.2 over 10 draws, 94 below the constant rate: not kept.
 experiment: quickstart_halfcheetahvel_12k_data_seed2_cosine
 description: the full model of quickstart_halfcheetahvel_12k_data_seed2 with a cosine learning rate
 base: quickstart_halfcheetahvel_12k_data_seed2.yaml  # data seed 2, 12K steps, seed 0, scheduling

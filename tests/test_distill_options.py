@@ -5,6 +5,8 @@ or a cosine over the run's steps."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -18,7 +20,7 @@ from mtbrl.config import DistillConfig
 def heads_inputs(policy_z: str):
     """One train step of a tiny full model: (the posterior, Q_D's z, G_D's z, xi_D's z)."""
     algo = full_model(standardise=False)
-    algo.cfg = DistillConfig(**{**algo.cfg.__dict__, "policy_z": policy_z})
+    algo.cfg = dataclasses.replace(algo.cfg, policy_z=policy_z)
     seen: dict = {}
     losses = algo._distillation_losses
 
@@ -27,6 +29,7 @@ def heads_inputs(policy_z: str):
         return losses(posterior)
 
     algo._distillation_losses = record
+
     def hook(name):
         def keep(_module, args):  # the z of the head's first call (the losses')
             seen.setdefault(name, args[-1].detach().clone())
@@ -82,8 +85,7 @@ def test_students_pickled_before_the_setting_act_with_the_sample():
 
 def scheduled(schedule: str, total: int | None = 4):
     algo = full_model(standardise=False)
-    cfg = DistillConfig(**{**algo.cfg.__dict__, "lr_schedule": schedule})
-    algo.cfg, algo.total_steps = cfg, total
+    algo.cfg, algo.total_steps = dataclasses.replace(algo.cfg, lr_schedule=schedule), total
     return algo
 
 
@@ -114,7 +116,7 @@ def test_the_cosine_schedule_runs_from_lr_to_zero_over_the_run_and_resumes_exact
 
 def test_the_cosine_schedule_needs_the_runs_length():
     algo = full_model(standardise=False)
-    cfg = DistillConfig(**{**algo.cfg.__dict__, "lr_schedule": "cosine"})
+    cfg = dataclasses.replace(algo.cfg, lr_schedule="cosine")
     with pytest.raises(ValueError, match="lr_schedule 'cosine' needs the run's total_steps"):
         type(algo)(algo.students, algo.teachers, algo.batches, cfg, "full", seed=0,
                    relabeller=algo.relabeller)

@@ -18,7 +18,7 @@ from mtbrl.data.results import setting_value
 from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
-from mtbrl.pipeline.sweep_record import check_same_trials, read_record, started_in, write_record
+from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record
 from mtbrl.pipeline.trials import Plan, Trial, trial_dir, trial_name
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
@@ -319,8 +319,9 @@ def check_recorded(spec: SweepSpec, root: Path, trials: list[Trial], resume: boo
     out, runs = results_dir(root, spec.experiment), trial_dir(root, spec.experiment)
     info_path = out / "sweep.json"
     info = read_record(info_path, resume)
-    check_same_trials(info_path, info, trials, spec.where, runs, resume, spec.sampled(), out / TABLE)
-    return info if started_in(runs, out / TABLE) else None
+    started = check_same_trials(info_path, info, trials, spec.where, runs, resume, spec.sampled(),
+                                out / TABLE)
+    return info if started else None
 
 
 def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address: str | None = None,

@@ -94,7 +94,8 @@ def started_in(runs: Path, table: Path | None = None) -> Path | None:
 
 def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, where: str,
                       runs: Path, resume: bool = False,
-                      domains: dict[str, Any] | None = None, table: Path | None = None) -> None:
+                      domains: dict[str, Any] | None = None, table: Path | None = None
+                      ) -> Path | None:
     """Once a trial has started (a folder in `runs`, runs/sweeps/<experiment>), the sweep file
     (with its bases and the preset) must still give the trials the sweep started with, setting
     for setting, otherwise one ConfigError naming the file and what changed: on resume, and on
@@ -106,10 +107,10 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
     beside the drawn ones' rows); a resume from a record written before configs were recorded
     is not checked. A trial has started when any folder is in `runs` (a drawn trial's is named
     after its draw, not after the name the record keys it by) or the results `table` has rows
-    (`started_in`)."""
+    (`started_in`). Returns where trials were seen to have started (None: none had)."""
     seen = started_in(runs, table)
     if seen is None:
-        return  # nothing started: nothing to mix
+        return None  # nothing started: nothing to mix
     aside = f"move {info_path.parent} and {runs} aside to start afresh"
     before = None if info is None else recorded_configs(info)
     if info is None and resume:
@@ -125,12 +126,12 @@ def check_same_trials(info_path: Path, info: dict[str, Any] | None, trials, wher
                           f"{seen}: Tune would draw {', '.join(sorted(domains))} afresh; "
                           f"--resume to continue them, or {aside}")
     if before is None:
-        return
+        return seen
     now = resolved_configs(trials, domains)
     if info.get("configs_format") == 1:  # recorded before the drawn entries' domains
         now = {name: {k: v for k, v in c.items() if k != "sampled"} for name, c in now.items()}
     if now == before:
-        return
+        return seen
     parts = []
     added, removed = sorted(now.keys() - before.keys()), sorted(before.keys() - now.keys())
     params = {**info.get("params", {}), **{t.name: t.params for t in trials}}

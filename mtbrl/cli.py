@@ -69,8 +69,8 @@ def cmd_collect(args) -> None:
     from mtbrl.pipeline.collect import collection_dir, run_collection
 
     cfg = _stage_config(args)
-    out = Path(args.out).absolute() if args.out else collection_dir(_root(args), cfg)
-    run_collection(cfg, out, address=args.address)
+    out = Path(args.out).absolute() if args.out else collection_dir(_root(args), cfg, args.split)
+    run_collection(cfg, out, address=args.address, split=args.split)
 
 
 def cmd_teachers(args) -> None:
@@ -240,6 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("collect", help="stage 0: SAC data collection per task (Ray)")
     _add_stage_args(p)
     p.add_argument("--out", help="output folder (default: content-addressed under the workspace)")
+    p.add_argument("--split", choices=("train", "test", "ood"), default="train",
+                   help="whose tasks: the training tasks (stage 0), or the test or OOD tasks "
+                        "(data for diagnostics, in a folder of its own)")
     p.set_defaults(func=cmd_collect)
     p = sub.add_parser("teachers", help="stage 1: BCQ teachers and ensembles per task (Ray)")
     _add_stage_args(p)

@@ -49,6 +49,39 @@ def test_truncated_file_is_recollected_and_good_one_kept(tiny_data, tiny_cfg, tm
     assert read_metadata(bad)["content_sha256"] == read_metadata(src / "task_01.parquet")["content_sha256"]
 
 
+def test_a_test_split_collection_has_its_own_folder_tasks_and_seeds(tiny_data, tiny_cfg, tiny_root,
+                                                                      tmp_path):
+    """`mtbrl collect --split test`: the evaluation's test tasks, in a folder of its own, seeded
+    apart from the training tasks; a rerun reuses the files; a training task's file in its
+    place is not taken for a test task's."""
+    import shutil
+
+    from mtbrl.envs import task_set
+    from mtbrl.pipeline.collect import (collection_dir, file_problem, run_collection, task_file,
+                                        task_seed)
+
+    train_dir, _ = tiny_data
+    out = collection_dir(tiny_root, tiny_cfg, "test")
+    assert out != train_dir and out.name.startswith("HalfCheetahVel-test-")
+    assert collection_dir(tiny_root, tiny_cfg) == train_dir  # the training folder's name stands
+    summaries = run_collection(tiny_cfg, out, show=False, split="test")
+    tests = task_set("HalfCheetahVel", "test")[: tiny_cfg.evaluation.max_tasks]
+    assert len(summaries) == len(tests) == 2 and not any(s.get("skipped") for s in summaries)
+    for i, task in enumerate(tests):
+        arrays, meta = read_task_batch(task_file(out, i), "HalfCheetahVel", verify_hash=True)
+        assert meta["split"] == "test" and meta["task"] == task and meta["task_index"] == i
+        assert meta["seed"] == task_seed(tiny_cfg.data_seed, i, "test") != task_seed(tiny_cfg.data_seed, i)
+        train_obs = read_task_batch(task_file(train_dir, i), "HalfCheetahVel")[0]["obs"]
+        assert not np.array_equal(arrays["obs"], train_obs)
+    again = run_collection(tiny_cfg, out, show=False, split="test")
+    assert all(s.get("skipped") for s in again)
+    swapped = tmp_path / "swapped"
+    shutil.copytree(out, swapped)
+    shutil.copy(task_file(train_dir, 0), task_file(swapped, 0))
+    assert file_problem(tiny_cfg, swapped, 0, tests[0], [0], "test") is not None
+    assert file_problem(tiny_cfg, swapped, 1, tests[1], [1], "test") is None
+
+
 @pytest.mark.learning
 @pytest.mark.timeout(900)  # 60K SAC updates of 3 members: the suite's longest test
 def test_sac_learns_to_track_the_target_velocity():

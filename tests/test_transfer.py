@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from mtbrl.algos.evaluate import PriorMeanPolicy
+from mtbrl.algos.evaluate import FixedZPolicy, PriorMeanPolicy
 from mtbrl.algos.online import ReplayBuffer
 from mtbrl.algos.policy import Students
 from mtbrl.algos.transfer import METHODS, collect_with_policy, imitate, make_agent, transfer_run
@@ -97,6 +97,27 @@ def test_prior_mean_policy_ignores_the_context():
     torch.manual_seed(3)
     b = s.act(np.zeros(OBS, np.float32), torch.zeros(LATENT))
     np.testing.assert_array_equal(a, b)
+
+
+def test_fixed_z_policies_play_each_task_at_their_own_z(ray_session, tiny_cfg):
+    """`start_evaluation` with one policy per task (bench/test_task_z.py's z at each test task's
+    own posterior): each task plays as its own policy alone would, through Ray as in process."""
+    from mtbrl.errors import ConfigError
+    from mtbrl.pipeline.stage2 import start_evaluation
+
+    s = students(20, 6)  # HalfCheetahVel's shapes
+    za, zb = torch.full((LATENT,), 1.5), torch.full((LATENT,), -1.5)
+    a, b = FixedZPolicy(s, za), FixedZPolicy(s, zb)
+    posterior = a.infer(torch.randn(30, 2 * 20 + 6 + 1))
+    torch.testing.assert_close(posterior.mean.reshape(-1), za, rtol=0, atol=0)
+    assert not posterior.var.any()
+    mixed = start_evaluation([a, b], tiny_cfg, seed=7).result()
+    alone = [start_evaluation(p, tiny_cfg, seed=7, cpus=None).result() for p in (a, b)]
+    assert mixed[0].episode_returns == alone[0][0].episode_returns
+    assert mixed[1].episode_returns == alone[1][1].episode_returns
+    assert alone[0][1].episode_returns != alone[1][1].episode_returns  # z changes the play
+    with pytest.raises(ConfigError, match="expected one per task"):
+        start_evaluation([a], tiny_cfg, seed=7, cpus=None)
 
 
 @pytest.mark.parametrize("method", METHODS)

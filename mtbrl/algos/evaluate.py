@@ -67,17 +67,34 @@ def evaluate_task(policy: ContextPolicy, env: gym.Env, episodes: int = 5, report
     return TaskEvaluation(returns, reported, sizes)
 
 
-class PriorMeanPolicy(nn.Module):
+class FixedZPolicy(nn.Module):
+    """A policy whose task inference is replaced by a given z: `infer` returns a Gaussian of zero
+    variance at `z` whatever the context, so every episode of Alg. 5 acts with `z` (its draws
+    from the generator still happen, the episodes' seeds are unchanged). With `z` None, the prior
+    mean (0): the 'no task inference' reference of the evaluation table. With `z` the posterior
+    mean of a task's own batch: the student as good as inference on that data can make it
+    (`bench/test_task_z.py`)."""
+
+    def __init__(self, policy: ContextPolicy, z: torch.Tensor | None = None):
+        super().__init__()
+        self.policy = policy
+        self.z = None if z is None else torch.as_tensor(z, dtype=torch.float32, device="cpu").detach()
+
+    def infer(self, context: torch.Tensor):
+        prior = self.policy.infer(torch.zeros(0, 0, device="cpu"))
+        if self.z is None:
+            mean = torch.zeros_like(prior.mean)
+        else:
+            mean = self.z.to(prior.mean).expand_as(prior.mean).clone()
+        return type(prior)(mean, torch.zeros_like(prior.var))
+
+    def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
+        return self.policy.act(obs, z)
+
+
+class PriorMeanPolicy(FixedZPolicy):
     """A policy with task inference switched off: z is always the prior mean (0), whatever the
     context (the 'no task inference' reference of the evaluation table)."""
 
     def __init__(self, policy: ContextPolicy):
-        super().__init__()
-        self.policy = policy
-
-    def infer(self, context: torch.Tensor):
-        prior = self.policy.infer(torch.zeros(0, 0, device="cpu"))
-        return type(prior)(torch.zeros_like(prior.mean), torch.zeros_like(prior.var))
-
-    def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
-        return self.policy.act(obs, z)
+        super().__init__(policy, None)

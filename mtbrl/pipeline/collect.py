@@ -1,4 +1,8 @@
 """Stage 0: one SAC run per training task, as Ray remote tasks, each written to its own Parquet file.
+The same collection runs on the test or OOD tasks with `split` (`mtbrl collect --split test`):
+data the method never trains on, for diagnostics that need each unseen task's own batch (e.g.
+`bench/test_task_z.py`: the student with z at the posterior of that batch), in a folder of its own
+and with seeds of its own.
 
 A rerun skips every task whose file is complete and valid and redoes the missing or broken ones;
 each file is renamed into place only when its task finished, so a killed run loses only the
@@ -29,7 +33,7 @@ from mtbrl.config import CollectConfig, EnvConfig, ExperimentConfig, stable_hash
 from mtbrl.data import read_metadata, write_task_batch
 from mtbrl.data.io import task_batch_problem
 from mtbrl.envs import action_metadata, get_distribution, make_env, task_set
-from mtbrl.errors import ArtifactError, StorageError
+from mtbrl.errors import ArtifactError, ConfigError, StorageError
 from mtbrl.pipeline.collect_state import GroupCheckpoint, group_dir, remove_group_dir
 from mtbrl.pipeline.progress import ProgressBoard, Reporter, wait_with_progress
 from mtbrl.pipeline.runtime import (ensure_ray, gpu_request, seed_everything, set_torch_threads,
@@ -108,11 +112,12 @@ def collect_tasks(distribution: str, task_indices: list[int], tasks: list, cfg: 
 
 
 @ray.remote(num_cpus=1)
-def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, env_cfg, device):
+def _collect_remote(distribution, task_indices, tasks, cfg, seeds, out_paths, board, env_cfg, device,
+                    split):
     set_torch_threads()
     import mtbrl.envs  # noqa: F401  (registers the environments in this worker)
 
-    metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths,
+    metas = collect_tasks(distribution, task_indices, tasks, cfg, seeds, out_paths, split=split,
                           report=Reporter(board, tuple(task_indices)), env_cfg=env_cfg,
                           device=task_device(device))
     return [{k: meta[k] for k in ("task_index", "final_return", "episode_returns", "wall_s",
@@ -130,22 +135,43 @@ def collector_settings(cfg: CollectConfig) -> dict:
     return {k: v for k, v in to_dict(cfg).items() if k not in NOT_CONTENT}
 
 
-def task_seed(data_seed: int, task_index: int) -> int:
-    return 1000 * data_seed + task_index
+# where each split's seeds start inside a data seed's block of 1000 (training task i: + i), so
+# that no test or OOD task replays a training task's random actions and initial weights
+SPLIT_SEED_OFFSET = {"train": 0, "test": 500, "ood": 700}
 
 
-def collection_dir(root: str | Path, cfg: ExperimentConfig) -> Path:
+def task_seed(data_seed: int, task_index: int, split: str = "train") -> int:
+    return 1000 * data_seed + SPLIT_SEED_OFFSET[split] + task_index
+
+
+def collection_dir(root: str | Path, cfg: ExperimentConfig, split: str = "train") -> Path:
     """Content-addressed: one folder per (distribution, data seed, tasks, collector and env config);
-    the GPUs a task asks for say where it runs, not what it makes, and stay out of the key."""
-    tasks = train_tasks(cfg)
+    the GPUs a task asks for say where it runs, not what it makes, and stay out of the key. The
+    test and OOD tasks' folders are named with their split (the training folders' names, from
+    before splits, are unchanged)."""
+    tasks = split_tasks(cfg, split)
     key = {"collect": collector_settings(cfg.collect), "data_seed": cfg.data_seed, "tasks": tasks,
            "env": to_dict(cfg.env)}
-    return Path(root) / "data" / f"{cfg.distribution}-{stable_hash(key)}"
+    if split == "train":
+        return Path(root) / "data" / f"{cfg.distribution}-{stable_hash(key)}"
+    return Path(root) / "data" / f"{cfg.distribution}-{split}-{stable_hash({**key, 'split': split})}"
 
 
 def train_tasks(cfg: ExperimentConfig) -> list:
     tasks = task_set(cfg.distribution, "train")
     return tasks[: cfg.n_train_tasks] if cfg.n_train_tasks is not None else tasks
+
+
+def split_tasks(cfg: ExperimentConfig, split: str = "train") -> list:
+    """The tasks a collection of `split` runs on: the config's training tasks, or the test or
+    OOD tasks an evaluation of that split plays (the first `evaluation.max_tasks`, all when
+    None; TaskError naming the splits the distribution has)."""
+    if split not in SPLIT_SEED_OFFSET:
+        raise ConfigError(f"split: expected one of {', '.join(SPLIT_SEED_OFFSET)}, got {split!r}")
+    if split == "train":
+        return train_tasks(cfg)
+    tasks = task_set(cfg.distribution, split)
+    return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
 
 
 def task_groups(n_tasks: int, tasks_per_worker: int) -> list[list[int]]:
@@ -155,7 +181,7 @@ def task_groups(n_tasks: int, tasks_per_worker: int) -> list[list[int]]:
 
 
 def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
-                 group: list[int]) -> str | None:
+                 group: list[int], split: str = "train") -> str | None:
     """Why `task_file(out_dir, index)` is not task `index`'s batch of this collection (one line),
     or None: it must read, be that task's, and, when the collector made it, come from the same
     collector settings, seed and group."""
@@ -168,7 +194,10 @@ def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
     if collector is None or meta.get("source"):  # imported (Minari) on purpose: task checked
         return None
     made = {k: v for k, v in collector.items() if k not in ("algorithm", "batched_with", *NOT_CONTENT)}
-    if made != collector_settings(cfg.collect) or meta.get("seed") != task_seed(cfg.data_seed, index):
+    if meta.get("split", "train") != split:
+        return f"{path}: a batch of a {meta.get('split')} task, not of the {split} tasks"
+    seed = task_seed(cfg.data_seed, index, split)
+    if made != collector_settings(cfg.collect) or meta.get("seed") != seed:
         return f"{path}: collected with other settings or another seed than this folder's"
     if list(collector.get("batched_with") or [index]) != group:
         return (f"{path}: collected in the group of tasks {collector.get('batched_with')}, "
@@ -177,16 +206,17 @@ def file_problem(cfg: ExperimentConfig, out_dir: str | Path, index: int, task,
 
 
 def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | None = None,
-                   show: bool = True, make: bool = True) -> list[dict]:
-    """Collect every training task of `cfg` into `out_dir`, reusing valid files already there
-    (`make` False: only those, ArtifactError naming the tasks without one)."""
+                   show: bool = True, make: bool = True, split: str = "train") -> list[dict]:
+    """Collect every training task of `cfg` (or every task of `split`) into `out_dir`, reusing
+    valid files already there (`make` False: only those, ArtifactError naming the tasks without
+    one)."""
+    tasks = split_tasks(cfg, split)
     ensure_ray(address)
     out_dir = Path(out_dir)
-    tasks = train_tasks(cfg)
     summaries: dict[int, dict] = {}
     groups, replaced = [], []
     for group in task_groups(len(tasks), cfg.collect.tasks_per_worker):
-        found = {i: file_problem(cfg, out_dir, i, tasks[i], group) for i in group}
+        found = {i: file_problem(cfg, out_dir, i, tasks[i], group, split) for i in group}
         if any(found.values()):
             groups.append(group)
             again = f" (its group of tasks {group} is collected again)" if len(group) > 1 else ""
@@ -202,7 +232,7 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
                             "skipped": True}
     todo = [i for group in groups for i in group]
     if todo and not make:
-        raise ArtifactError(f"{out_dir}: no valid stage-0 data for training tasks {todo} of "
+        raise ArtifactError(f"{out_dir}: no valid stage-0 data for {split} tasks {todo} of "
                             f"{cfg.distribution}, and this caller does not make it")
     if show and replaced:
         print("\n".join(replaced), flush=True)
@@ -211,8 +241,8 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
         gpus = gpu_request(cfg.collect.num_gpus, cfg.device, "collect.num_gpus")
         refs = [_collect_remote.options(num_gpus=gpus).remote(
                     cfg.distribution, group, [tasks[i] for i in group], cfg.collect,
-                    [task_seed(cfg.data_seed, i) for i in group],
-                    [str(task_file(out_dir, i)) for i in group], board, cfg.env, cfg.device)
+                    [task_seed(cfg.data_seed, i, split) for i in group],
+                    [str(task_file(out_dir, i)) for i in group], board, cfg.env, cfg.device, split)
                 for group in groups]
 
         def line(key, results):
@@ -231,7 +261,8 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
     ordered = [summaries[i] for i in range(len(tasks))]
     if show:
         finals = [s["final_return"] for s in ordered]
-        print(f"collected {len(ordered)} tasks of {cfg.distribution} into {out_dir} "
+        what = "" if split == "train" else f"{split} "
+        print(f"collected {len(ordered)} {what}tasks of {cfg.distribution} into {out_dir} "
               f"({len(todo)} new, {len(ordered) - len(todo)} reused); final SAC returns "
               f"mean {sum(finals) / len(finals):.1f}, min {min(finals):.1f}, max {max(finals):.1f}")
     return ordered

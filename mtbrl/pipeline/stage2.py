@@ -231,30 +231,37 @@ def start_evaluation(policy, cfg: ExperimentConfig, seed: int, cpus: float | Non
     `placement_group` when given: a Tune trial's reservation), or with cpus=None one after
     another in this process (where no CPU is reserved for child tasks), done before this
     returns; `protocol` (default cfg.evaluation) says how many episodes on how many tasks.
-    The policy's weights are copied to the CPU first: evaluation runs on CPUs wherever the
-    policy was trained, and training may go on while the remote tasks run."""
+    `policy` may be a list of one policy per evaluation task (e.g. `FixedZPolicy`s, each at its
+    task's own z). The weights are copied to the CPU first: evaluation runs on CPUs wherever
+    the policy was trained, and training may go on while the remote tasks run."""
     ev = protocol or cfg.evaluation
     tasks = evaluation_tasks(cfg, ev)
     env_options = to_dict(cfg.env)
-    policy = copy.deepcopy(policy).to("cpu")
+    if isinstance(policy, (list, tuple)):
+        if len(policy) != len(tasks):
+            raise ConfigError(f"start_evaluation: {len(policy)} policies for {len(tasks)} "
+                              f"{ev.split} tasks of {cfg.distribution}; expected one per task")
+        policies = [copy.deepcopy(p).to("cpu") for p in policy]
+    else:
+        policies = [copy.deepcopy(policy).to("cpu")] * len(tasks)
     if cpus is None:
         import mtbrl.envs  # noqa: F401
 
         return Evaluation(returns=[
-            evaluate_task(copy.deepcopy(policy), make_env(cfg.distribution, task=task,
-                                                          horizon=ev.horizon, **env_options),
+            evaluate_task(copy.deepcopy(p), make_env(cfg.distribution, task=task,
+                                                     horizon=ev.horizon, **env_options),
                           ev.episodes, ev.report_from, seed + TASK_SEED_STRIDE * i)
-            for i, task in enumerate(tasks)])
+            for i, (p, task) in enumerate(zip(policies, tasks))])
     options = {"num_cpus": cpus}
     if placement_group is not None:
         from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
         options["scheduling_strategy"] = PlacementGroupSchedulingStrategy(placement_group)
-    ref = ray.put(policy)
+    refs = {id(p): ray.put(p) for p in policies}  # one copy in the object store per policy
     return Evaluation(refs=[_evaluate_remote.options(**options).remote(
-                               ref, cfg.distribution, task, ev.horizon, ev.episodes,
+                               refs[id(p)], cfg.distribution, task, ev.horizon, ev.episodes,
                                ev.report_from, seed + TASK_SEED_STRIDE * i, env_options)
-                            for i, task in enumerate(tasks)])
+                            for i, (p, task) in enumerate(zip(policies, tasks))])
 
 
 def evaluate_policy(policy, cfg: ExperimentConfig, seed: int, cpus: float | None = 1,

@@ -11,7 +11,11 @@ The test tasks' batches are stage 0 run on the test split (`mtbrl collect --spli
 first where the workspace lacks them; they do not depend on the run's data seed (`--test-data-seed`).
 
     python bench/test_task_z.py RUN_DIR [RUN_DIR ...] --root WORKSPACE [--draws 5] [--contexts 20]
-    (RUN_DIR holds config.yaml and policy.pt)
+        [--show-z]   (RUN_DIR holds config.yaml and policy.pt)
+
+--show-z prints, per training and test task in the order of its parameter, the posterior mean
+and std of one context per dimension: which dimensions carry the task parameter in order, which
+stay at the prior, and which carry a code per task that does not interpolate.
 """
 
 from __future__ import annotations
@@ -69,7 +73,49 @@ def label(task) -> str:
     return f"{task:.2f}" if isinstance(task, float) else str(np.round(np.asarray(task, float), 2).tolist())
 
 
-def probe(run_dir: Path, root: Path, draws: int, contexts: int, test_data_seed: int) -> None:
+class SnappedPolicy(torch.nn.Module):
+    """Alg. 5's inference with its posterior mean moved onto the nearest (Euclidean) of
+    `anchors`, the training tasks' z: whether the posterior of the student's own episodes
+    picks the right training task, where it lands off the z its decoders were fitted at. The
+    first episode (empty context) samples the prior, as in Alg. 5."""
+
+    def __init__(self, policy, anchors: torch.Tensor):
+        super().__init__()
+        self.policy, self.anchors = policy, anchors
+
+    def infer(self, context: torch.Tensor):
+        posterior = self.policy.infer(context)
+        if context.numel() == 0:
+            return posterior
+        j = (self.anchors - posterior.mean.reshape(1, -1)).norm(dim=-1).argmin()
+        return type(posterior)(self.anchors[j].reshape(posterior.mean.shape).clone(),
+                               torch.zeros_like(posterior.var))
+
+    def act(self, obs: np.ndarray, z: torch.Tensor) -> np.ndarray:
+        return self.policy.act(obs, z)
+
+
+# the variants `--variants` picks from, by key: their label in the printed table
+VARIANTS = {"inferred": "inferred (Alg. 5)", "prior": "z at the prior mean",
+            "own": "z at the task's own batch", "nearest": "z of the nearest training task",
+            "snapped": "inferred, snapped to a training z"}
+
+
+def show_z(policy, folders: dict, distribution: str, size: int) -> None:
+    """One context's posterior (mean, std per dimension) for every task of each folder, in the
+    order of the task parameter (its first component)."""
+    generator = torch.Generator().manual_seed(0)
+    for split, (folder, tasks) in folders.items():
+        for i in np.argsort([as_vector(t)[0] for t in tasks], kind="stable"):
+            batch = TaskBatch.load(task_file(folder, int(i)), distribution)
+            with torch.no_grad():
+                post = policy.infer(batch.sample_context(size, generator))
+            print(f"    {split} {label(tasks[i]):>6}: mean {np.round(post.mean.reshape(-1).numpy(), 2)} "
+                  f"std {np.round(post.var.sqrt().reshape(-1).numpy(), 2)}")
+
+
+def probe(run_dir: Path, root: Path, draws: int, contexts: int, test_data_seed: int,
+          shown: bool = False, keys: list[str] = list(VARIANTS)) -> None:
     cfg = load_yaml(run_dir / "config.yaml").replace({"evaluation.split": "test"})
     policy = load_policy(run_dir).to("cpu")
     test_cfg = cfg.replace({"data_seed": test_data_seed})
@@ -84,12 +130,20 @@ def probe(run_dir: Path, root: Path, draws: int, contexts: int, test_data_seed: 
     print(f"{run_dir.name}: z from {contexts} contexts of {size} transitions per task "
           f"(the training context size); std of one context's posterior mean "
           f"{own_spread.mean():.3f}, across test tasks {own.std(0).mean():.3f}")
-    variants = {
-        "inferred (Alg. 5)": policy,
-        "z at the prior mean": PriorMeanPolicy(policy),
-        "z at the task's own batch": [FixedZPolicy(policy, z) for z in own],
-        "z of the nearest training task": [FixedZPolicy(policy, train_z[j]) for j in near],
+    if shown:
+        print("  one context's posterior per task (by task parameter)")
+        show_z(policy, {"train": (collection_dir(root, cfg), train), "test": (test_dir, tests)},
+               cfg.distribution, size)
+    if draws == 0:
+        return
+    policies = {
+        "inferred": policy,
+        "prior": PriorMeanPolicy(policy),
+        "own": [FixedZPolicy(policy, z) for z in own],
+        "nearest": [FixedZPolicy(policy, train_z[j]) for j in near],
+        "snapped": SnappedPolicy(policy, train_z),
     }
+    variants = {VARIANTS[k]: policies[k] for k in keys}
     seeds = draw_seeds(evaluation_seed(cfg, cfg.stage2.epochs - 1), draws, cfg.evaluation.episodes)
     pending = {name: [start_evaluation(p, cfg, seed=s) for s in seeds] for name, p in variants.items()}
     table = {}
@@ -98,7 +152,7 @@ def probe(run_dir: Path, root: Path, draws: int, contexts: int, test_data_seed: 
         table[name] = returns  # (draws, tasks)
         means = returns.mean(1)
         spread = f" +- {means.std(ddof=1):.1f}" if draws > 1 else ""
-        print(f"  {name:<32} {means.mean():8.1f}{spread} over {draws} draws", flush=True)
+        print(f"  {name:<34} {means.mean():8.1f}{spread} over {draws} draws", flush=True)
     print("  per test task (mean over draws): task | nearest training task | "
           + " | ".join(table), flush=True)
     for i, task in enumerate(tests):
@@ -114,15 +168,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dirs", nargs="+", type=Path)
     parser.add_argument("--root", required=True, type=Path, help="the workspace whose data the runs used")
-    parser.add_argument("--draws", type=int, default=5)
+    parser.add_argument("--draws", type=int, default=5, help="0: only the z (with --show-z)")
     parser.add_argument("--contexts", type=int, default=20)
     parser.add_argument("--test-data-seed", type=int, default=0)
+    parser.add_argument("--show-z", action="store_true", help="print each task's posterior per dimension")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help=f"which of {', '.join(VARIANTS)} to play (default: all)")
     parser.add_argument("--address", help="Ray cluster address (default: a local cluster)")
     args = parser.parse_args()
+    if args.draws < 0 or args.contexts < 1:
+        parser.error("--draws must be 0 or more and --contexts 1 or more")
+    keys = [k for k in args.variants.split(",") if k]
+    if not keys or set(keys) - set(VARIANTS):
+        parser.error(f"--variants: expected some of {', '.join(VARIANTS)}, got {args.variants!r}")
     torch.set_num_threads(1)
     ensure_ray(args.address)
     for run_dir in args.run_dirs:
-        probe(run_dir, args.root.absolute(), args.draws, args.contexts, args.test_data_seed)
+        probe(run_dir, args.root.absolute(), args.draws, args.contexts, args.test_data_seed,
+              args.show_z, keys)
 
 
 if __name__ == "__main__":

@@ -232,7 +232,8 @@ def run_collection(cfg: ExperimentConfig, out_dir: str | Path, address: str | No
                             "skipped": True}
     todo = [i for group in groups for i in group]
     if todo and not make:
-        raise ArtifactError(f"{out_dir}: no valid stage-0 data for {split} tasks {todo} of "
+        which = "training" if split == "train" else split
+        raise ArtifactError(f"{out_dir}: no valid stage-0 data for {which} tasks {todo} of "
                             f"{cfg.distribution}, and this caller does not make it")
     if show and replaced:
         print("\n".join(replaced), flush=True)

@@ -5,8 +5,8 @@
 # task's own data then lands off the z the decoders were fitted at (-616.8 at z from each test
 # task's own SAC batch against -387.9 inferred, over 5 draws). A KL ten times heavier presses
 # the codes without order toward the prior. The full model only, on one core.
-# On the EPYC (2026-12-24, 77.6 min): one code dimension left; last evaluation -609.6 against
-# -422.5 at beta 0.1 on the same seeds: not kept (docs/benchmarks.md).
+# On the EPYC (2026-12-24, 77.6 min): one code dimension left; -508.8 over 5 draws against
+# -387.9 at beta 0.1 on the same seeds, below its z at the prior mean: not kept (docs/benchmarks.md).
 experiment: quickstart_halfcheetahvel_12k_data_seed2_beta1
 description: the full model of quickstart_halfcheetahvel_12k_data_seed2 with beta = 1.0
 base: quickstart_halfcheetahvel_12k_data_seed2.yaml  # data seed 2, 12K steps, seed 0, scheduling

@@ -40,15 +40,19 @@ from mtbrl.pipeline.stage2 import draw_seeds, evaluation_tasks, start_evaluation
 from mtbrl.pipeline.train_job import load_policy  # noqa: E402
 
 
-def posterior_means(policy, folder: Path, distribution: str, n_tasks: int, size: int,
-                    contexts: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per task of `folder`: the mean over `contexts` contexts of `size` transitions of the
+def load_batches(folder: Path, distribution: str, n_tasks: int) -> list[TaskBatch]:
+    """The batches of tasks 0..n_tasks-1 of a collection folder, read once for every use."""
+    return [TaskBatch.load(task_file(folder, i), distribution) for i in range(n_tasks)]
+
+
+def posterior_means(policy, batches: list[TaskBatch], size: int, contexts: int,
+                    seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per task's batch: the mean over `contexts` contexts of `size` transitions of the
     encoder's posterior mean, and the std of those means (how much one context moves it)."""
     generator = torch.Generator().manual_seed(seed)
     means, spreads = [], []
     with torch.no_grad():
-        for i in range(n_tasks):
-            batch = TaskBatch.load(task_file(folder, i), distribution)
+        for batch in batches:
             draws = torch.stack([policy.infer(batch.sample_context(size, generator)).mean
                                  .reshape(-1) for _ in range(contexts)])
             means.append(draws.mean(0))
@@ -101,15 +105,14 @@ VARIANTS = {"inferred": "inferred (Alg. 5)", "prior": "z at the prior mean",
             "snapped": "inferred, snapped to a training z"}
 
 
-def show_z(policy, folders: dict, distribution: str, size: int) -> None:
-    """One context's posterior (mean, std per dimension) for every task of each folder, in the
-    order of the task parameter (its first component)."""
+def show_z(policy, splits: dict, size: int) -> None:
+    """One context's posterior (mean, std per dimension) for every task of each split (its
+    batches and tasks), in the order of the task parameter (its first component)."""
     generator = torch.Generator().manual_seed(0)
-    for split, (folder, tasks) in folders.items():
+    for split, (batches, tasks) in splits.items():
         for i in np.argsort([as_vector(t)[0] for t in tasks], kind="stable"):
-            batch = TaskBatch.load(task_file(folder, int(i)), distribution)
             with torch.no_grad():
-                post = policy.infer(batch.sample_context(size, generator))
+                post = policy.infer(batches[int(i)].sample_context(size, generator))
             print(f"    {split} {label(tasks[i]):>6}: mean {np.round(post.mean.reshape(-1).numpy(), 2)} "
                   f"std {np.round(post.var.sqrt().reshape(-1).numpy(), 2)}")
 
@@ -123,17 +126,17 @@ def probe(run_dir: Path, root: Path, draws: int, contexts: int, test_data_seed: 
     run_collection(test_cfg, test_dir, split="test", show=True)  # reuses what is there
     tests, train = evaluation_tasks(cfg), split_tasks(cfg, "train")
     size = cfg.distill.context_size
-    own, own_spread = posterior_means(policy, test_dir, cfg.distribution, len(tests), size, contexts)
-    train_z, _ = posterior_means(policy, collection_dir(root, cfg), cfg.distribution, len(train),
-                                 size, contexts)
+    test_batches = load_batches(test_dir, cfg.distribution, len(tests))
+    train_batches = load_batches(collection_dir(root, cfg), cfg.distribution, len(train))
+    own, own_spread = posterior_means(policy, test_batches, size, contexts)
+    train_z, _ = posterior_means(policy, train_batches, size, contexts)
     near = [nearest(train, t) for t in tests]
     print(f"{run_dir.name}: z from {contexts} contexts of {size} transitions per task "
           f"(the training context size); std of one context's posterior mean "
           f"{own_spread.mean():.3f}, across test tasks {own.std(0).mean():.3f}")
     if shown:
         print("  one context's posterior per task (by task parameter)")
-        show_z(policy, {"train": (collection_dir(root, cfg), train), "test": (test_dir, tests)},
-               cfg.distribution, size)
+        show_z(policy, {"train": (train_batches, train), "test": (test_batches, tests)}, size)
     if draws == 0:
         return
     policies = {

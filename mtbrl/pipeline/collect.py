@@ -170,8 +170,14 @@ def split_tasks(cfg: ExperimentConfig, split: str = "train") -> list:
         raise ConfigError(f"split: expected one of {', '.join(SPLIT_SEED_OFFSET)}, got {split!r}")
     if split == "train":
         return train_tasks(cfg)
-    tasks = task_set(cfg.distribution, split)
-    return tasks[: cfg.evaluation.max_tasks] if cfg.evaluation.max_tasks else tasks
+    return played_tasks(cfg.distribution, split, cfg.evaluation.max_tasks)
+
+
+def played_tasks(distribution: str, split: str, max_tasks: int | None) -> list:
+    """The tasks an evaluation of `split` plays: the split's first `max_tasks` (all when None);
+    the one definition shared by the evaluations and the collections of that split."""
+    tasks = task_set(distribution, split)
+    return tasks[:max_tasks] if max_tasks else tasks
 
 
 def task_groups(n_tasks: int, tasks_per_worker: int) -> list[list[int]]:

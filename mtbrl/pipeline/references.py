@@ -64,9 +64,9 @@ def write_references(folder: str | Path, rows: pd.DataFrame) -> pd.DataFrame:
 def recorded_horizons(folder: str | Path | None) -> dict[str, int | None]:
     """Trial name -> its evaluation's `horizon` setting as the folder's sweep.json recorded it
     when the sweep started (None: the distribution's own); empty without such a record."""
-    from mtbrl.pipeline.sweep_record import recorded_configs
+    from mtbrl.pipeline.sweep_record import recorded_configs, record_path
 
-    info = Path(folder) / "sweep.json" if folder is not None else None
+    info = record_path(folder) if folder is not None else None
     if info is None or not info.exists():
         return {}
     configs = recorded_configs(json.loads(info.read_text())) or {}
@@ -81,9 +81,10 @@ def episode_horizon(folder: str | Path | None, preset: str, distribution: str,
     (`params`)."""
     from mtbrl.config import load_preset
     from mtbrl.envs import get_distribution
+    from mtbrl.pipeline.sweep_record import record_path
 
     cfg = load_preset(preset, distribution)
-    info = Path(folder) / "sweep.json" if folder is not None else None
+    info = record_path(folder) if folder is not None else None
     if info is not None and info.exists():
         from mtbrl.pipeline.sweep import load_sweep
 

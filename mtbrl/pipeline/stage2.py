@@ -29,12 +29,12 @@ from mtbrl.algos.policy import Students
 from mtbrl.algos.single_task import SingleTaskBCQ
 from mtbrl.config import EvalConfig, ExperimentConfig, to_dict
 from mtbrl.data import MultiTaskBatch, TaskBatch
-from mtbrl.envs import get_distribution, make_env, task_set
+from mtbrl.envs import get_distribution, make_env
 from mtbrl.errors import ConfigError
 from mtbrl.methods import DISTILL_METHODS, METHODS, relabels
 from mtbrl.nets import resolve_device
 from mtbrl.pipeline.artifacts import ArtifactStore
-from mtbrl.pipeline.collect import task_file
+from mtbrl.pipeline.collect import played_tasks, task_file
 from mtbrl.pipeline.runtime import set_torch_threads
 
 
@@ -179,8 +179,7 @@ def evaluation_protocol(cfg: ExperimentConfig, epoch: int, epochs: int) -> EvalC
 
 def evaluation_tasks(cfg: ExperimentConfig, protocol: EvalConfig | None = None) -> list:
     ev = protocol or cfg.evaluation
-    tasks = task_set(cfg.distribution, ev.split)
-    return tasks[: ev.max_tasks] if ev.max_tasks else tasks
+    return played_tasks(cfg.distribution, ev.split, ev.max_tasks)
 
 
 # evaluation task i plays its episodes from seed + TASK_SEED_STRIDE * i on (episode e: + e)

@@ -47,9 +47,10 @@ def sweep_size(directory: str | Path) -> int | None:
     older driver, counted from the sweep file it names); None when neither can be read."""
     from mtbrl.errors import MtbrlError
     from mtbrl.pipeline.sweep import load_sweep
+    from mtbrl.pipeline.sweep_record import record_path
 
     try:
-        info = json.loads((Path(directory) / "sweep.json").read_text())
+        info = json.loads(record_path(directory).read_text())
         return int(info["trials"]) if "trials" in info else load_sweep(info["path"]).n_trials
     except (OSError, ValueError, KeyError, TypeError, MtbrlError):
         return None

@@ -18,7 +18,8 @@ from mtbrl.data.results import setting_value
 from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
-from mtbrl.pipeline.sweep_record import check_same_trials, read_record, write_record
+from mtbrl.pipeline.sweep_record import (check_same_trials, read_record, record_path,
+                                         write_record)
 from mtbrl.pipeline.trials import Plan, Trial, trial_dir, trial_name
 
 DOMAINS = ("grid_search", "choice", "uniform", "loguniform")
@@ -317,7 +318,7 @@ def check_recorded(spec: SweepSpec, root: Path, trials: list[Trial], resume: boo
     (the quickstart's stages 0-1) refuses first. Returns that record where trials have
     started (they continue under it), else None."""
     out, runs = results_dir(root, spec.experiment), trial_dir(root, spec.experiment)
-    info_path = out / "sweep.json"
+    info_path = record_path(out)
     info = read_record(info_path, resume)
     started = check_same_trials(info_path, info, trials, spec.where, runs, resume, spec.sampled(),
                                 out / TABLE)
@@ -340,7 +341,7 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
     storage = storage or str(root / "runs" / "tune")
     if "://" not in storage and not os.path.isabs(storage):
         raise ConfigError(f"--storage must be an absolute path or a URI, got '{storage}'")
-    info_path = out / "sweep.json"
+    info_path = record_path(out)
     out.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(out / LOCK_FILE, f"experiment '{spec.experiment}' ({out})"):
         trials = spec.trials()
@@ -375,7 +376,7 @@ def run_sweep(path: str | Path, root: str | Path, resume: bool = False, address:
 
 def resume_sweep(directory: str | Path, address: str | None = None, show: bool = True) -> Path:
     """`mtbrl resume DIR`: continue the sweep whose results folder is DIR."""
-    info_path = Path(directory) / "sweep.json"
+    info_path = record_path(directory)
     if not info_path.exists():
         raise MtbrlError(f"{directory}: no sweep.json; give the results folder of a sweep "
                          "(results/<experiment>)")

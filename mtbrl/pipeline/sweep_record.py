@@ -25,6 +25,7 @@ from mtbrl.fileio import write_atomic_text
 from mtbrl.pipeline.results import git_commit
 
 FORMAT = 2  # sweep.json of a sweep this version can resume
+RECORD = "sweep.json"  # the record's name in a sweep's results folder
 SHOWN = 6  # changed settings an error lists before "and N more"
 # of the records' "configs" (what resolved_configs leaves in): a record of another is not compared;
 # 2 added each drawn trial's "sampled" domains, a record of 1 is compared without them
@@ -33,6 +34,11 @@ COMPARED_FORMATS = (1, 2)
 # where a trial runs (devices, CPU and GPU shares, compilation), not what it computes
 PLACEMENT = ("device", "stage2.cpus_per_worker", "stage2.gpus_per_worker", "collect.num_gpus",
              "teachers.num_gpus", "transfer.num_gpus", "distill.compile")
+
+
+def record_path(folder: str | Path) -> Path:
+    """The record of the sweep whose results folder is `folder`."""
+    return Path(folder) / RECORD
 
 
 def resolved_configs(trials, domains: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -18,7 +18,7 @@ from mtbrl.data.results import setting_value
 from mtbrl.fileio import exclusive_lock
 from mtbrl.errors import ConfigError, MtbrlError, TrainingError
 from mtbrl.pipeline.sweep_file import read_sweep_file, where_of
-from mtbrl.pipeline.sweep_record import (check_same_trials, read_record, record_path,
+from mtbrl.pipeline.sweep_record import (RECORD, check_same_trials, read_record, record_path,
                                          write_record)
 from mtbrl.pipeline.trials import Plan, Trial, trial_dir, trial_name
 
@@ -378,7 +378,7 @@ def resume_sweep(directory: str | Path, address: str | None = None, show: bool =
     """`mtbrl resume DIR`: continue the sweep whose results folder is DIR."""
     info_path = record_path(directory)
     if not info_path.exists():
-        raise MtbrlError(f"{directory}: no sweep.json; give the results folder of a sweep "
+        raise MtbrlError(f"{directory}: no {RECORD}; give the results folder of a sweep "
                          "(results/<experiment>)")
     info = json.loads(info_path.read_text())
     return run_sweep(info["path"], info["root"], resume=True, address=address,

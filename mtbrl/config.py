@@ -29,6 +29,7 @@ PRESETS = ("tiny", "quickstart", "paper")
 Init = Literal["torch", "rlkit"]
 # "auto": bf16 where the device multiplies bf16 natively (nets/device.py, native_bf16), else fp32
 Precision = Literal["fp32", "bf16", "auto"]
+TripletDistance = Literal["kl", "mean"]  # the keys of algos/triplet.py DISTANCES
 
 
 @dataclass(frozen=True)
@@ -164,6 +165,10 @@ class DistillConfig:
     # the learning rate over the run's stage2.epochs x steps_per_epoch steps: constant (the paper
     # and code) or a cosine from `lr` down to 0 at the last step (not the paper's)
     lr_schedule: Literal["constant", "cosine"] = field(default="constant", metadata=LATER)
+    # d(p, q) of Eq. 13 and of the hardest-pair mining (algos/triplet.py DISTANCES): the KL (the
+    # paper and code) or half the squared distance between the posterior means ("mean": not the
+    # paper's), which a sharper posterior does not enlarge
+    triplet_distance: TripletDistance = field(default="kl", metadata=LATER)
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,34 @@
 """The metric-learning losses: Eq. 13 on relabelled sets, and the hardest-pair mining of the
-"no transition relabelling" ablation (SPEC.md, Stage 2). d(p, q) = KL(p || q) in closed form."""
+"no transition relabelling" ablation (SPEC.md, Stage 2). d(p, q) = KL(p || q) in closed form, as
+the paper and the official code; `DISTANCES` holds it and the one alternative offered."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 
 from mtbrl.nets import Gaussian, kl_divergence, product_of_gaussians
 
 
+def mean_distance(p: Gaussian, q: Gaussian) -> torch.Tensor:
+    """0.5 ||mu_p - mu_q||^2: the KL between the two posteriors at unit variance, blind to their
+    variances (not the paper's). Under the KL a margin can be met by sharpening one axis, since
+    the KL grows as 1/var along the axis where the means differ; here only moving the means,
+    which Eq. 14's prior term resists, meets it (docs/benchmarks.md, HalfCheetahVel's codes)."""
+    return 0.5 * (p.mean - q.mean).square().sum(-1)
+
+
+Distance = Callable[[Gaussian, Gaussian], torch.Tensor]
+# distill.triplet_distance (config.TripletDistance) -> d(p, q) of Eq. 13 and of the mining
+DISTANCES: dict[str, Distance] = {"kl": kl_divergence, "mean": mean_distance}
+
+
 def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tensor,
-                       ranks: torch.Tensor, mine: torch.Tensor, margin: float) -> torch.Tensor:
+                       ranks: torch.Tensor, mine: torch.Tensor, margin: float,
+                       distance: Distance = kl_divergence) -> torch.Tensor:
     """Eq. 13 per local task i: mean over j != i of
-    [KL(q(x_{j->i}) || q(c_{i,j})) - KL(q(x_{j->i}) || q(x_j)) + m]_+.
+    [d(q(x_{j->i}), q(c_{i,j})) - d(q(x_{j->i}), q(x_j)) + m]_+, d = KL(. || .) by default.
 
     own: per-transition factors of every task's context c_j, (K, Nc, L).
     relabelled: factors of c_j relabelled as task i, (K_l, K, Nc, L).
@@ -31,7 +48,7 @@ def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tenso
     mine_var = own.var[mine].unsqueeze(1).expand(k_l, k, nc, own.var.shape[-1])
     positive = product_of_gaussians(mine_mean, mine_var, positive_mask)
     valid = count > 0
-    per_pair = torch.relu(kl_divergence(anchor, positive) - kl_divergence(anchor, negative) + margin)
+    per_pair = torch.relu(distance(anchor, positive) - distance(anchor, negative) + margin)
     per_pair = torch.where(valid, per_pair, torch.zeros_like(per_pair))
     return per_pair.sum(-1) / valid.sum(-1).clamp_min(1)
 
@@ -39,7 +56,7 @@ def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tenso
 def mine_hardest(divergence: torch.Tensor, mine: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Indices (task, set) of the hardest positive and negative of each anchor.
 
-    divergence: KL(anchor || candidate), (K_l, N, K, N). The positive is the candidate of the
+    divergence: d(anchor, candidate), (K_l, N, K, N). The positive is the candidate of the
     anchor's own task (not itself) with the largest divergence, the negative the candidate of
     another task with the smallest. Returns two (K_l, N) flat indices into the (K, N) grid.
     """
@@ -56,14 +73,16 @@ def mine_hardest(divergence: torch.Tensor, mine: torch.Tensor) -> tuple[torch.Te
     return pos, neg
 
 
-def hardest_pair_triplet(posteriors: Gaussian, mine: torch.Tensor, margin: float) -> torch.Tensor:
-    """[KL(a || p) - KL(a || n) + m]_+ for every anchor posterior of the local tasks, (K_l, N).
+def hardest_pair_triplet(posteriors: Gaussian, mine: torch.Tensor, margin: float,
+                         distance: Distance = kl_divergence) -> torch.Tensor:
+    """[d(a, p) - d(a, n) + m]_+ for every anchor posterior of the local tasks, (K_l, N),
+    d = KL(. || .) by default.
 
     posteriors: every task's N candidate-context posteriors, (K, N, L); the official code sums
     these over anchors."""
     k, n, dim = posteriors.mean.shape
     anchor = Gaussian(posteriors.mean[mine][:, :, None, None], posteriors.var[mine][:, :, None, None])
-    divergence = kl_divergence(anchor, Gaussian(posteriors.mean[None, None], posteriors.var[None, None]))
+    divergence = distance(anchor, Gaussian(posteriors.mean[None, None], posteriors.var[None, None]))
     with torch.no_grad():
         pos, neg = mine_hardest(divergence, mine)
     flat = divergence.reshape(len(mine), n, k * n)

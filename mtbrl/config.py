@@ -30,6 +30,7 @@ Init = Literal["torch", "rlkit"]
 # "auto": bf16 where the device multiplies bf16 natively (nets/device.py, native_bf16), else fp32
 Precision = Literal["fp32", "bf16", "auto"]
 TripletDistance = Literal["kl", "mean"]  # the keys of algos/triplet.py DISTANCES
+TripletForm = Literal["hinge", "pull"]  # the keys of algos/triplet.py FORMS
 
 
 @dataclass(frozen=True)
@@ -169,6 +170,9 @@ class DistillConfig:
     # paper and code) or half the squared distance between the posterior means ("mean": not the
     # paper's), which a sharper posterior does not enlarge
     triplet_distance: TripletDistance = field(default="kl", metadata=LATER)
+    # Eq. 13's hinge on d(a, p) - d(a, n) + m (the paper and code) or d(a, p) alone ("pull": not
+    # the paper's), which goes on penalising a per-batch code once the margin is met
+    triplet_form: TripletForm = field(default="hinge", metadata=LATER)
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from mtbrl.algos.base import DataParallel, Stage2Base
 from mtbrl.algos.bcq import BCQ
 from mtbrl.algos.ensembles import Relabeller
 from mtbrl.algos.policy import Students
-from mtbrl.algos.triplet import DISTANCES, hardest_pair_triplet, relabelled_triplet
+from mtbrl.algos.triplet import DISTANCES, FORMS, hardest_pair_triplet, relabelled_triplet
 from mtbrl.config import DistillConfig
 from mtbrl.data import MultiTaskBatch
 from mtbrl.methods import DISTILL_VARIANTS
@@ -212,7 +212,8 @@ class MBMLDistill(Stage2Base):
         anchors = accepted if cfg.triplet_anchor == "accepted" else selected
         ranks = self.streams.draw(lambda g: torch.rand(self.k, nc, generator=g)).argsort(-1).argsort(-1)
         triplet = relabelled_triplet(own_f, rel_f, anchors, ranks, mine, cfg.margin,
-                                     DISTANCES[cfg.triplet_distance]).sum() / self.k
+                                     DISTANCES[cfg.triplet_distance],
+                                     FORMS[cfg.triplet_form]).sum() / self.k
         return posterior, triplet, extra
 
     def _candidate_contexts(self) -> tuple[Gaussian, torch.Tensor, dict]:
@@ -223,8 +224,8 @@ class MBMLDistill(Stage2Base):
         ctx = self._gathered_context(getattr(cfg, spec.context), sets=sets)
         posteriors = self.students.encoder(ctx)  # (K, N, L)
         mine = self.mine
-        distance = DISTANCES[cfg.triplet_distance]
-        triplet = hardest_pair_triplet(posteriors, mine, cfg.margin, distance).sum()
+        distance, form = DISTANCES[cfg.triplet_distance], FORMS[cfg.triplet_form]
+        triplet = hardest_pair_triplet(posteriors, mine, cfg.margin, distance, form).sum()
         pick = self.streams.draw(lambda g: torch.randint(sets, (), generator=g))
         chosen = Gaussian(posteriors.mean[mine, pick], posteriors.var[mine, pick])
         return chosen, triplet, {}

@@ -1,6 +1,7 @@
 """The metric-learning losses: Eq. 13 on relabelled sets, and the hardest-pair mining of the
 "no transition relabelling" ablation (SPEC.md, Stage 2). d(p, q) = KL(p || q) in closed form, as
-the paper and the official code; `DISTANCES` holds it and the one alternative offered."""
+the paper and the official code; `DISTANCES` holds it and the one alternative offered, `FORMS`
+the hinge of Eq. 13 and the one alternative to it."""
 
 from __future__ import annotations
 
@@ -24,11 +25,29 @@ Distance = Callable[[Gaussian, Gaussian], torch.Tensor]
 DISTANCES: dict[str, Distance] = {"kl": kl_divergence, "mean": mean_distance}
 
 
+def hinge(d_pos: torch.Tensor, d_neg: torch.Tensor, margin: float) -> torch.Tensor:
+    """Eq. 13's [d(a, p) - d(a, n) + m]_+ (the paper and code)."""
+    return torch.relu(d_pos - d_neg + margin)
+
+
+def pull(d_pos: torch.Tensor, d_neg: torch.Tensor, margin: float) -> torch.Tensor:
+    """d(a, p) alone, without the negative or the margin (not the paper's): batch j relabelled
+    as task i is pulled onto task i's posterior whether or not it is already nearer to it than
+    to batch j's, so a code of batch j in z is penalised on every pair (docs/benchmarks.md)."""
+    return d_pos
+
+
+Form = Callable[[torch.Tensor, torch.Tensor, float], torch.Tensor]
+# distill.triplet_form (config.TripletForm) -> how d(a, p) and d(a, n) make the loss
+FORMS: dict[str, Form] = {"hinge": hinge, "pull": pull}
+
+
 def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tensor,
                        ranks: torch.Tensor, mine: torch.Tensor, margin: float,
-                       distance: Distance = kl_divergence) -> torch.Tensor:
+                       distance: Distance = kl_divergence, form: Form = hinge) -> torch.Tensor:
     """Eq. 13 per local task i: mean over j != i of
-    [d(q(x_{j->i}), q(c_{i,j})) - d(q(x_{j->i}), q(x_j)) + m]_+, d = KL(. || .) by default.
+    [d(q(x_{j->i}), q(c_{i,j})) - d(q(x_{j->i}), q(x_j)) + m]_+, d = KL(. || .) by default
+    (`form` = pull: the first term alone).
 
     own: per-transition factors of every task's context c_j, (K, Nc, L).
     relabelled: factors of c_j relabelled as task i, (K_l, K, Nc, L).
@@ -48,7 +67,7 @@ def relabelled_triplet(own: Gaussian, relabelled: Gaussian, anchors: torch.Tenso
     mine_var = own.var[mine].unsqueeze(1).expand(k_l, k, nc, own.var.shape[-1])
     positive = product_of_gaussians(mine_mean, mine_var, positive_mask)
     valid = count > 0
-    per_pair = torch.relu(distance(anchor, positive) - distance(anchor, negative) + margin)
+    per_pair = form(distance(anchor, positive), distance(anchor, negative), margin)
     per_pair = torch.where(valid, per_pair, torch.zeros_like(per_pair))
     return per_pair.sum(-1) / valid.sum(-1).clamp_min(1)
 
@@ -74,9 +93,9 @@ def mine_hardest(divergence: torch.Tensor, mine: torch.Tensor) -> tuple[torch.Te
 
 
 def hardest_pair_triplet(posteriors: Gaussian, mine: torch.Tensor, margin: float,
-                         distance: Distance = kl_divergence) -> torch.Tensor:
+                         distance: Distance = kl_divergence, form: Form = hinge) -> torch.Tensor:
     """[d(a, p) - d(a, n) + m]_+ for every anchor posterior of the local tasks, (K_l, N),
-    d = KL(. || .) by default.
+    d = KL(. || .) by default (`form` = pull: d(a, p) of the hardest positive alone).
 
     posteriors: every task's N candidate-context posteriors, (K, N, L); the official code sums
     these over anchors."""
@@ -88,4 +107,4 @@ def hardest_pair_triplet(posteriors: Gaussian, mine: torch.Tensor, margin: float
     flat = divergence.reshape(len(mine), n, k * n)
     d_pos = flat.gather(-1, pos.unsqueeze(-1)).squeeze(-1)
     d_neg = flat.gather(-1, neg.unsqueeze(-1)).squeeze(-1)
-    return torch.relu(d_pos - d_neg + margin)
+    return form(d_pos, d_neg, margin)

@@ -1,5 +1,7 @@
 """`distill.triplet_distance`: d(p, q) of Eq. 13 and of the hardest-pair mining, the KL (the
-paper's) or half the squared distance between the posterior means (not the paper's)."""
+paper's) or half the squared distance between the posterior means (not the paper's); and, for
+both of the triplet term's settings (this and `distill.triplet_form`), that the key reaches the
+term and that an unknown key is one error naming it."""
 
 from __future__ import annotations
 
@@ -13,7 +15,8 @@ import torch
 from test_standardise import full_model
 
 from mtbrl.algos.distill import MBMLDistill
-from mtbrl.algos.triplet import DISTANCES, hardest_pair_triplet, mean_distance, relabelled_triplet
+from mtbrl.algos.triplet import (DISTANCES, FORMS, hardest_pair_triplet, mean_distance,
+                                 relabelled_triplet)
 from mtbrl.config import ConfigError, TripletDistance, load_preset
 from mtbrl.nets import Gaussian, kl_divergence
 
@@ -59,31 +62,40 @@ def test_every_setting_has_a_distance():
     assert DISTANCES["kl"] is kl_divergence
 
 
+# (config key, its registry, the paper's key, the alternative, a key that is neither)
+SETTINGS = [("triplet_distance", DISTANCES, "kl", "mean", "euclid"),
+            ("triplet_form", FORMS, "hinge", "pull", "push")]
+
+
 @pytest.mark.parametrize("variant", ["full", "no_relabelling"])
-def test_the_setting_reaches_the_triplet_term(variant, monkeypatch):
-    calls = []
+@pytest.mark.parametrize("key, registry, paper, other, _", SETTINGS)
+def test_the_setting_reaches_the_triplet_term(key, registry, paper, other, _, variant, monkeypatch):
+    calls, original = [], registry[other]
 
-    def recording(p, q):
-        calls.append(p.mean.shape)
-        return mean_distance(p, q)
+    def recording(*args):
+        calls.append(len(args))
+        return original(*args)
 
-    monkeypatch.setitem(DISTANCES, "mean", recording)
+    monkeypatch.setitem(registry, other, recording)
     losses = {}
-    for distance in ("kl", "mean"):
+    for value in (paper, other):
         base = full_model(standardise=False)
-        cfg = dataclasses.replace(base.cfg, triplet_distance=distance, nr_contexts=3)
+        cfg = dataclasses.replace(base.cfg, **{key: value}, nr_contexts=3)
         algo = MBMLDistill(base.students, base.teachers, base.batches, cfg, variant, seed=0,
                            relabeller=base.relabeller)
-        losses[distance] = algo.train_step()["triplet_loss"]
-        assert bool(calls) == (distance == "mean")
-    assert len(calls) == 2 if variant == "full" else len(calls) == 1
-    assert losses["kl"] != pytest.approx(losses["mean"])
+        losses[value] = algo.train_step()["triplet_loss"]
+        assert bool(calls) == (value == other)
+    # the distance is called for d(a, p) and d(a, n) of the relabelled sets, once on the mined grid
+    twice = variant == "full" and key == "triplet_distance"
+    assert len(calls) == (2 if twice else 1)
+    assert losses[paper] != pytest.approx(losses[other])
 
 
-def test_an_unknown_distance_is_one_error_naming_the_key():
+@pytest.mark.parametrize("key, registry, paper, other, unknown", SETTINGS)
+def test_an_unknown_key_is_one_error_naming_it(key, registry, paper, other, unknown):
     cfg = load_preset("tiny", "HalfCheetahVel")
-    assert cfg.distill.triplet_distance == "kl"
-    assert cfg.replace({"distill.triplet_distance": "mean"}).distill.triplet_distance == "mean"
-    with pytest.raises(ConfigError, match="triplet_distance") as info:
-        cfg.replace({"distill.triplet_distance": "euclid"}, where="sweep.yaml")
-    assert "kl" in str(info.value) and "\n" not in str(info.value)
+    assert getattr(cfg.distill, key) == paper
+    assert getattr(cfg.replace({f"distill.{key}": other}).distill, key) == other
+    with pytest.raises(ConfigError, match=key) as info:
+        cfg.replace({f"distill.{key}": unknown}, where="sweep.yaml")
+    assert paper in str(info.value) and "\n" not in str(info.value)

@@ -1,20 +1,17 @@
 """`distill.triplet_form`: Eq. 13's hinge (the paper's) or its anchor-positive term alone
-("pull", not the paper's), on the relabelled sets and on the hardest-pair mining."""
+("pull", not the paper's), on the relabelled sets and on the hardest-pair mining (the wiring and
+the key's error: tests/test_triplet_distance.py, for both settings)."""
 
 from __future__ import annotations
 
-import dataclasses
 from typing import get_args
 
 import pytest
 import torch
 
-from test_standardise import full_model
-
-from mtbrl.algos.distill import MBMLDistill
 from mtbrl.algos.triplet import (FORMS, hardest_pair_triplet, hinge, mean_distance, pull,
                                  relabelled_triplet)
-from mtbrl.config import ConfigError, TripletForm, load_preset
+from mtbrl.config import TripletForm
 from mtbrl.nets import Gaussian
 
 
@@ -61,32 +58,3 @@ def test_the_hardest_pair_pull_is_the_hardest_positive_alone():
 def test_every_setting_has_a_form():
     assert set(FORMS) == set(get_args(TripletForm))
     assert FORMS["hinge"] is hinge and FORMS["pull"] is pull
-
-
-@pytest.mark.parametrize("variant", ["full", "no_relabelling"])
-def test_the_setting_reaches_the_triplet_term(variant, monkeypatch):
-    calls = []
-
-    def recording(d_pos, d_neg, margin):
-        calls.append(d_pos.shape)
-        return pull(d_pos, d_neg, margin)
-
-    monkeypatch.setitem(FORMS, "pull", recording)
-    losses = {}
-    for form in ("hinge", "pull"):
-        base = full_model(standardise=False)
-        cfg = dataclasses.replace(base.cfg, triplet_form=form, nr_contexts=3)
-        algo = MBMLDistill(base.students, base.teachers, base.batches, cfg, variant, seed=0,
-                           relabeller=base.relabeller)
-        losses[form] = algo.train_step()["triplet_loss"]
-        assert len(calls) == (1 if form == "pull" else 0)
-    assert losses["hinge"] != pytest.approx(losses["pull"])
-
-
-def test_an_unknown_form_is_one_error_naming_the_key():
-    cfg = load_preset("tiny", "HalfCheetahVel")
-    assert cfg.distill.triplet_form == "hinge"
-    assert cfg.replace({"distill.triplet_form": "pull"}).distill.triplet_form == "pull"
-    with pytest.raises(ConfigError, match="triplet_form") as info:
-        cfg.replace({"distill.triplet_form": "push"}, where="sweep.yaml")
-    assert "hinge" in str(info.value) and "\n" not in str(info.value)

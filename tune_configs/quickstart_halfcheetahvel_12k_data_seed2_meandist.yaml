@@ -6,6 +6,8 @@
 # were fitted at); between the means only moving them meets it, which Eq. 14's prior resists.
 # The full model at stage-2 seeds 0 and 1, one core each, beside the KL runs of
 # quickstart_halfcheetahvel_12k_data_seed2.yaml and ..._seed1.yaml.
+# On the EPYC (2026-12-24, 67.1 min with its stages 0-1 rerun): last evaluations -719.4 and
+# -637.4 (the hinge's -422.5 and -769.8), z at the prior mean -972.5: not kept (docs/benchmarks.md).
 experiment: quickstart_halfcheetahvel_12k_data_seed2_meandist
 description: the full model of quickstart_halfcheetahvel_12k_data_seed2 with the triplet distance between posterior means, seeds 0 and 1
 base: quickstart_halfcheetahvel_12k_data_seed2.yaml  # data seed 2, 12K steps, scheduling
